@@ -1,0 +1,449 @@
+"""Streaming simulation of an instrument under roll: the exact and the sampled paths.
+
+*exact*: the roll shaping filter and the instrument form one augmented linear system,
+discretized exactly (``Phi = expm(A dt)``, noise covariance by Van Loan's method): every
+sample has the exact joint distribution of roll and outputs, whatever ``dt`` is. It is
+the reference.
+
+*sampled*: the instrument sees only roll samples, as a node does. Between samples the roll
+is reconstructed as a cubic polynomial and the instrument is integrated exactly against
+that cubic (``expm`` of the instrument augmented with the polynomial's derivative chain):
+
+- ``hermite`` (angle form and harmonic roll; samples of ``theta`` and ``theta'``): the cubic
+  Hermite interpolant of ``(theta, theta')`` at both ends of the step;
+- ``lagrange`` (rate form; only the rate ``u`` is sampled): the cubic through the last four
+  samples, used on the last interval (causal, no delay).
+
+The gyrocompass's forcing ``K1 theta'' gamma`` is integrated over each step by the midpoint
+rule ``(gamma[k-1] + gamma[k]) / 2 * (theta'[k] - theta'[k-1])`` in both paths, which is the
+smooth-roll (Stratonovich) sense of MODELS.md 2.4, and enters the compass as a constant
+forcing over the step.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import InfiniteVarianceError, ParameterError
+from .recursion import LinearRecursion
+from .roll import RollGenerator, exact_noise_discretization, psd_sqrt
+from .theory import AugmentedSystem, stationary_stats, steady_state_map
+
+__all__ = ['SimBlock', 'ExactSimulation', 'SampledSimulation', 'simulate', 'hermite_map',
+           'lagrange_map']
+
+
+@dataclass
+class SimBlock:
+    """A block of simulated samples.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Sample times, s.
+    roll : ndarray (N, 2)
+        Roll state ``(r, r')``: ``(theta, theta')`` in the angle form and for harmonic roll,
+        ``(u, u')`` in the rate form.
+    outputs : ndarray (N, p)
+        Instrument channels, in ``channels`` order.
+    channels : tuple of str
+    """
+
+    t: np.ndarray
+    roll: np.ndarray
+    outputs: np.ndarray
+    channels: tuple
+
+
+def hermite_map(h):
+    """Taylor coefficients ``(r, r', r'', r''')`` at the step start from
+    ``(r0, r0', r1, r1')`` for the cubic Hermite interpolant over a step ``h``; (4, 4)."""
+    return np.array([
+        [1.0, 0.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [-6.0 / h**2, -4.0 / h, 6.0 / h**2, -2.0 / h],
+        [12.0 / h**3, 6.0 / h**2, -12.0 / h**3, 6.0 / h**2],
+    ])
+
+
+def lagrange_map(h):
+    """Taylor coefficients at ``t[k-1]`` of the cubic through ``r[k-3..k]``; (4, 4)."""
+    nodes = np.array([-2.0, -1.0, 0.0, 1.0]) * h
+    V = np.vander(nodes, 4, increasing=True)       # r(tau_i) = sum_j a_j tau_i^j
+    coef = np.linalg.inv(V)                         # a = coef @ samples
+    fact = np.array([1.0, 1.0, 2.0, 6.0])           # r^(j)(0) = j! a_j
+    return fact[:, None] * coef
+
+
+def _polynomial_hold(A, b, h):
+    """``(Ad, Gam)``: ``xi[k] = Ad xi[k-1] + Gam z`` for ``xi' = A xi + b r`` with ``r`` a cubic
+    whose Taylor coefficients at the step start are ``z = (r, r', r'', r''')``."""
+    n = A.shape[0]
+    M = np.zeros((n + 4, n + 4))
+    M[:n, :n] = A
+    M[:n, n] = b
+    M[n, n + 1] = M[n + 1, n + 2] = M[n + 2, n + 3] = 1.0
+    E = expm(M * h)
+    return E[:n, :n], E[:n, n:]
+
+
+def _zoh(A, B, h):
+    """``(Ad, Bd)`` of ``x' = A x + B v`` with ``v`` constant over the step."""
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A
+    M[:n, n] = B
+    E = expm(M * h)
+    return E[:n, :n], E[:n, n]
+
+
+class _ProductForcing:
+    """Streaming integration of the compass forcing ``theta'' gamma`` by parts.
+
+    With ``gamma = c_v theta' + g`` (``g`` has no ``theta'`` part, so ``g'`` carries no white
+    noise), the step integral in the smooth-roll sense is
+
+        Int theta'' gamma dt = c_v [theta'^2 / 2] + [theta' g] - Int theta' g' dt
+
+    and the last integral (of continuous functions) is taken by the trapezoid rule. For a
+    stationary input the expectation of this sum is exactly ``dt E[theta'' gamma]`` at any
+    step, where the midpoint rule ``(gamma0 + gamma1)/2 (theta'1 - theta'0)`` has a bias of
+    order ``dt``. The result enters the compass as a constant forcing over the step.
+    """
+
+    def __init__(self, pr, Bf, dt, x0, out_index, c_v):
+        Ad, Bd = _zoh(pr.A, Bf, dt)
+        self.dt = dt
+        self.rec = LinearRecursion(Ad, Bd[:, None] / dt, pr.C)
+        self.x = np.asarray(x0, dtype=float)
+        self.out_index = out_index
+        self.c_v = float(c_v)
+        self.prev = None                              # (theta', g, g') of the last sample
+
+    def step_integrals(self, rate, g, gd):
+        """Step integrals for the samples ``(rate, g, g')`` after the last one seen."""
+        r_all = np.concatenate([[self.prev[0]], rate])
+        g_all = np.concatenate([[self.prev[1]], g])
+        d_all = np.concatenate([[self.prev[2]], gd])
+        rg = r_all * g_all
+        rd = r_all * d_all
+        return (0.5 * self.c_v * np.diff(r_all * r_all) + np.diff(rg)
+                - 0.5 * self.dt * (rd[1:] + rd[:-1]))
+
+    def add(self, rate, g, gd, y):
+        """Add the forcing's response to the outputs ``y`` (N, p) in place."""
+        N = rate.size
+        if N == 0:
+            return
+        start = 0
+        if self.prev is None:
+            y[0, self.out_index] += (self.rec.C @ self.x)[self.out_index]
+            self.prev = (rate[0], g[0], gd[0])
+            start = 1
+        if N == start:
+            return
+        J = self.step_integrals(rate[start:], g[start:], gd[start:])
+        ya, self.x = self.rec.run(J, self.x)
+        y[start:, self.out_index] += ya[:, self.out_index]
+        self.prev = (rate[-1], g[-1], gd[-1])
+
+
+def _product_forcing(instrument, pr, dt, mean_forcing, c_v):
+    pf = instrument.product_forcing()
+    if pf is None:
+        return None
+    Bf, gch = pf
+    x0 = -np.linalg.solve(pr.A, Bf * mean_forcing)
+    gi = instrument.channel_index(gch)
+    out = np.array([i for i in range(len(instrument.channels)) if i != gi])
+    return _ProductForcing(pr, Bf, dt, x0, out, c_v)
+
+
+def _refuse_undamped(instrument):
+    if getattr(instrument, 'undamped', False):
+        raise ParameterError('zeta', 0.0, 'an undamped gyrosphere oscillation has no '
+                             'stationary state to simulate; give zeta > 0')
+
+
+class ExactSimulation:
+    """Exact streaming simulation of roll and instrument as one linear system.
+
+    Parameters
+    ----------
+    roll : RollProcess
+    instrument : Instrument
+    dt : float
+        Step, s.
+    rng : numpy.random.Generator
+    t0 : float
+        Time of the first sample.
+
+    Notes
+    -----
+    Irregular roll starts from the stationary distribution ``X[0] ~ N(0, P)``; regular roll
+    starts on the steady-state manifold (Sylvester), so neither has a transient. The
+    compass's product response starts at its stationary mean.
+    """
+
+    def __init__(self, roll, instrument, dt, rng=None, t0=0.0):
+        _refuse_undamped(instrument)
+        self.aug = aug = AugmentedSystem(roll, instrument)
+        if aug.infinite:
+            ch, why = next(iter(aug.infinite.items()))
+            raise InfiniteVarianceError(ch, why)
+        self.dt = float(dt)
+        if not self.dt > 0:
+            raise ParameterError('dt', dt, 'must be > 0')
+        self.rng = rng if rng is not None else np.random.default_rng()
+        self.t0 = float(t0)
+        self.channels = instrument.channels
+        Cout = np.vstack([np.eye(2, aug.A.shape[0]), aug.C])
+        pf = instrument.product_forcing()
+        c_v = 0.0
+        if pf is not None:
+            g = aug.C[instrument.channel_index(pf[1])].copy()
+            c_v = g[1]
+            g[1] = 0.0                                # g = gamma - c_v theta'
+            Cout = np.vstack([Cout, g, g @ aug.A])
+        self._p = len(self.channels)
+        self.random = roll.is_random
+        if self.random:
+            Phi, Qd = exact_noise_discretization(aug.A, aug.G, self.dt)
+            self._L0 = psd_sqrt(aug.covariance())
+            self.rec = LinearRecursion(Phi, psd_sqrt(Qd), Cout)
+            mean_f = (stationary_stats(roll, instrument)['_derived'].get('E_product', 0.0)
+                      if instrument.product_forcing() is not None else 0.0)
+        else:
+            Phi = expm(aug.A * self.dt)
+            self.rec = LinearRecursion(Phi, np.zeros((Phi.shape[0], 1)), Cout)
+            s0 = roll.harmonic_state(self.t0)
+            M = steady_state_map(aug.A[:2, :2], aug.proper.A, aug.proper.b)
+            self._x0 = np.concatenate([s0, M @ s0])
+            from .theory import harmonic_response
+            mean_f = (harmonic_response(roll, instrument)['_derived']['E_product']
+                      if instrument.product_forcing() is not None else 0.0)
+        self._x = None
+        self._k = 0
+        self._prod = _product_forcing(instrument, aug.proper, self.dt, mean_f, c_v)
+
+    def next(self, n):
+        """The next ``n`` samples as a :class:`SimBlock`."""
+        n = int(n)
+        t = self.t0 + self.dt * np.arange(self._k, self._k + n)
+        N = self.rec.order
+        y = np.empty((n, self.rec.C.shape[0]))
+        if n:
+            start = 0
+            if self._x is None:
+                if self.random:
+                    self._x = self._L0 @ self.rng.standard_normal(N)
+                else:
+                    self._x = self._x0
+                y[0] = self.rec.C @ self._x
+                start = 1
+            m = n - start
+            if m:
+                u = (self.rng.standard_normal((m, N)) if self.random else np.zeros((m, 1)))
+                y[start:], self._x = self.rec.run(u, self._x)
+        self._k += n
+        p = self._p
+        roll, out = y[:, :2], y[:, 2:2 + p]
+        if self._prod is not None:
+            self._prod.add(roll[:, 1], y[:, 2 + p], y[:, 3 + p], out)
+        return SimBlock(t, roll, np.ascontiguousarray(out), self.channels)
+
+
+class SampledSimulation:
+    """The instrument driven by roll samples only (the node's path), streaming.
+
+    Parameters
+    ----------
+    instrument : Instrument
+    dt : float
+        Sample step, s.
+    base : {'angle', 'rate'}
+        What is sampled: ``theta`` and ``theta'`` (angle form, harmonic roll) or ``u`` only
+        (rate form).
+    reconstruction : {'hermite', 'lagrange'}, optional
+        Default ``'hermite'`` for ``base='angle'``, ``'lagrange'`` for ``base='rate'``.
+    roll : RollProcess, optional
+        Used only to start the instrument state at its conditional mean given the first
+        sample (irregular roll) or on the steady-state manifold (harmonic roll); zero state
+        when omitted.
+    """
+
+    def __init__(self, instrument, dt, base='angle', reconstruction=None, roll=None):
+        _refuse_undamped(instrument)
+        if base not in ('angle', 'rate'):
+            raise ParameterError('base', base, "must be 'angle' or 'rate'")
+        self.instrument = instrument
+        self.dt = float(dt)
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise ParameterError('dt', dt, 'must be a finite number > 0')
+        self.base = base
+        self.channels = instrument.channels
+        self.reconstruction = reconstruction or ('hermite' if base == 'angle' else 'lagrange')
+        if self.reconstruction not in ('hermite', 'lagrange'):
+            raise ParameterError('reconstruction', reconstruction,
+                                 "must be 'hermite' or 'lagrange'")
+        if base == 'rate' and self.reconstruction == 'hermite':
+            raise ParameterError('reconstruction', 'hermite', "needs u', which the rate form "
+                                 "does not sample; use 'lagrange'")
+        sys = instrument.system_for(base)
+        pr = sys.proper()
+        self.proper = pr
+        for ch, name in enumerate(self.channels):
+            order = pr.derivative_order(ch)
+            if order >= 2:
+                raise InfiniteVarianceError(name, f'needs the {order}-th derivative of the '
+                                            'roll input, which samples do not provide')
+            if order == 1 and self.reconstruction == 'lagrange':
+                raise ParameterError('reconstruction', 'lagrange',
+                                     f'{name} needs the derivative of the sampled input')
+        Ad, Gam = _polynomial_hold(pr.A, pr.b, self.dt)
+        Hm = hermite_map(self.dt) if self.reconstruction == 'hermite' else lagrange_map(self.dt)
+        Bin = Gam @ Hm
+        p = len(self.channels)
+        Dd = np.zeros((p, 4))
+        if self.reconstruction == 'hermite':      # stencil (r0, r0', r1, r1')
+            Dd[:, 2] = pr.d[:, 0]
+            Dd[:, 3] = pr.d[:, 1] if pr.d.shape[1] > 1 else 0.0
+        else:                                     # stencil (r_{k-3}, r_{k-2}, r_{k-1}, r_k)
+            Dd[:, 3] = pr.d[:, 0]
+        C = pr.C
+        self._c_v = 0.0
+        pf = instrument.product_forcing()
+        if pf is not None:
+            # extra outputs g = gamma - c_v theta' and g' = C A xi + C b theta + d0 theta'
+            gi = instrument.channel_index(pf[1])
+            self._c_v = pr.d[gi, 1]
+            cg = pr.C[gi]
+            C = np.vstack([C, cg, cg @ pr.A])
+            Dd = np.vstack([Dd, np.zeros((2, 4))])
+            Dd[p, 2] = pr.d[gi, 0]
+            Dd[p + 1, 2] = cg @ pr.b
+            Dd[p + 1, 3] = pr.d[gi, 0]
+        self._p = p
+        self.rec = LinearRecursion(Ad, Bin, C, Dd)
+        self._D0 = Dd[:, 2:]
+        self._init_map = np.zeros((pr.order, 2))
+        mean_f = 0.0
+        if roll is not None:
+            if roll.is_random:
+                aug = AugmentedSystem(roll, instrument)
+                P = aug.covariance()
+                if base == 'angle':
+                    self._init_map = P[2:, :2] @ np.linalg.inv(P[:2, :2])
+                else:
+                    self._init_map[:, 0] = P[2:, 0] / P[0, 0]
+                if instrument.product_forcing() is not None:
+                    mean_f = stationary_stats(roll, instrument)['_derived']['E_product']
+            else:
+                F = roll.shaping_filter()[0]
+                self._init_map = steady_state_map(F, pr.A, pr.b)
+                if instrument.product_forcing() is not None:
+                    from .theory import harmonic_response
+                    mean_f = harmonic_response(roll, instrument)['_derived']['E_product']
+        self._mean_f = mean_f
+        self.reset()
+
+    def reset(self):
+        """Forget the state and the sample history (after a gap in the input)."""
+        self._x = None
+        self._hist = None
+        self._prod = _product_forcing(self.instrument, self.proper, self.dt, self._mean_f,
+                                      self._c_v)
+
+    @property
+    def started(self):
+        return self._x is not None
+
+    def process(self, r, rdot=None):
+        """Outputs (N, p) for the next samples of the roll input.
+
+        Parameters
+        ----------
+        r : array_like (N,)
+            ``theta`` (base ``'angle'``) or ``u`` (base ``'rate'``).
+        rdot : array_like (N,), optional
+            ``theta'``; required for the Hermite reconstruction.
+        """
+        r = np.asarray(r, dtype=float).reshape(-1)
+        N = r.size
+        if self.reconstruction == 'hermite':
+            if rdot is None:
+                raise ParameterError('rdot', None, "the Hermite reconstruction needs theta'")
+            rdot = np.asarray(rdot, dtype=float).reshape(-1)
+            if rdot.size != N:
+                raise ValueError(f'rdot should be ({N},), got {rdot.shape}')
+        else:
+            rdot = np.zeros(N) if rdot is None else np.asarray(rdot, dtype=float).reshape(-1)
+        y = np.empty((N, self.rec.C.shape[0]))
+        if N == 0:
+            return y[:, :self._p]
+        start = 0
+        if self._x is None:
+            s0 = np.array([r[0], rdot[0]])
+            self._x = self._init_map @ s0
+            y[0] = self.rec.C @ self._x + self._D0 @ (s0 if self.reconstruction == 'hermite'
+                                                      else np.array([r[0], 0.0]))
+            self._hist = (np.array([r[0]] * 3), rdot[0])
+            start = 1
+        if N > start:
+            rr, dd = r[start:], rdot[start:]
+            hist_r, hist_d = self._hist
+            if self.reconstruction == 'hermite':
+                r_prev = np.concatenate([[hist_r[-1]], rr[:-1]])
+                d_prev = np.concatenate([[hist_d], dd[:-1]])
+                u = np.column_stack([r_prev, d_prev, rr, dd])
+            else:
+                full = np.concatenate([hist_r, rr])
+                u = np.column_stack([full[:-3], full[1:-2], full[2:-1], full[3:]])
+            y[start:], self._x = self.rec.run(u, self._x)
+            full_r = np.concatenate([hist_r, rr])[-3:]
+            self._hist = (full_r, dd[-1])
+        p = self._p
+        out = y[:, :p]
+        if self._prod is not None:
+            self._prod.add(rdot, y[:, p], y[:, p + 1], out)
+        return np.ascontiguousarray(out)
+
+
+def simulate(roll, instrument, duration_s, rate_hz, rng, method='exact', block=1 << 18,
+             burn_in_s=0.0):
+    """Simulate ``duration_s`` of roll and instrument; yields :class:`SimBlock` chunks.
+
+    ``method='sampled'`` generates the roll exactly and passes only its samples
+    (``theta, theta'``, or ``u`` in the rate form) to :class:`SampledSimulation`. The first
+    ``burn_in_s`` seconds are simulated and dropped.
+    """
+    dt = 1.0 / float(rate_hz)
+    n_total = int(round(float(duration_s) * rate_hz))
+    n_burn = int(round(float(burn_in_s) * rate_hz))
+    if n_total <= 0:
+        raise ParameterError('duration', duration_s, 'must give at least one sample')
+    if method == 'exact':
+        sim = ExactSimulation(roll, instrument, dt, rng)
+
+        def step(n):
+            return sim.next(n)
+    elif method == 'sampled':
+        gen = RollGenerator(roll, dt, rng)
+        base = 'rate' if roll.form == 'rate' else 'angle'
+        sam = SampledSimulation(instrument, dt, base=base, roll=roll)
+
+        def step(n):
+            t, x = gen.next(n)
+            y = sam.process(x[:, 0], x[:, 1] if base == 'angle' else None)
+            return SimBlock(t, x, y, instrument.channels)
+    else:
+        raise ParameterError('method', method, "must be 'exact' or 'sampled'")
+    done = -n_burn
+    while done < n_total:
+        n = min(block, n_total - done) if done >= 0 else min(block, -done)
+        b = step(n)
+        if done >= 0:
+            yield b
+        done += n

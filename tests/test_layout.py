@@ -1,0 +1,237 @@
+"""The package's ROS 2 layout, as installed, and the lint of its sources.
+
+The tests of the installed layout look at the environment running pytest: they need the
+project installed into ``sys.prefix`` by a normal ``pip install .`` (as ``.ci/run`` does),
+and fail with a message saying so otherwise.
+"""
+
+import importlib.metadata
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+import gyro_nodes
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE = 'gyro_nodes'
+
+# executable in lib/gyro_nodes -> (module, function) that it runs
+EXECUTABLES = {
+    'roll_generator': ('gyro_nodes.nodes.roll_generator', 'main'),
+    'gyrotachometer': ('gyro_nodes.nodes.instrument', 'main_gyrotachometer'),
+    'gyrostabilizer': ('gyro_nodes.nodes.instrument', 'main_gyrostabilizer'),
+    'gyropendulum': ('gyro_nodes.nodes.instrument', 'main_gyropendulum'),
+    'gyrocompass': ('gyro_nodes.nodes.instrument', 'main_gyrocompass'),
+    'error_estimator': ('gyro_nodes.nodes.error_estimator', 'main'),
+    'bag_player': ('gyro_nodes.nodes.bag_player', 'main'),
+}
+
+EXEC_DEPENDS = {
+    'rclpy',
+    'sensor_msgs',
+    'diagnostic_msgs',
+    'rosgraph_msgs',
+    'std_msgs',
+    'builtin_interfaces',
+    'rcl_interfaces',
+    'python3-numpy',
+    'python3-scipy',
+}
+
+_NOT_INSTALLED = (
+    'these tests check the ament layout that a normal (non-editable) install of the '
+    'project puts into sys.prefix ({prefix}), and {problem}; run `pip install .` (or '
+    "`pip install '.[test]'`) with this environment's pip first, as .ci/run does"
+)
+
+
+@pytest.fixture(scope='module')
+def installed_prefix():
+    """Return ``sys.prefix`` after checking that the project is installed there, non-editable.
+
+    The distribution is looked up in this environment's site-packages only: a build leaves
+    ``gyro_nodes.egg-info`` in the checkout, which must not count as an install.
+    """
+    site_packages = sysconfig.get_path('purelib')
+    dists = list(importlib.metadata.distributions(name=PACKAGE, path=[site_packages]))
+    if not dists:
+        problem = f'no {PACKAGE} distribution is installed in {site_packages}'
+        pytest.fail(_NOT_INSTALLED.format(prefix=sys.prefix, problem=problem), pytrace=False)
+    direct_url = json.loads(dists[0].read_text('direct_url.json') or '{}')
+    if direct_url.get('dir_info', {}).get('editable', False):
+        problem = (
+            f'{PACKAGE} is installed there in editable mode (pip install -e), which '
+            'installs none of the data files (ament marker, package.xml, config, launchers)'
+        )
+        pytest.fail(_NOT_INSTALLED.format(prefix=sys.prefix, problem=problem), pytrace=False)
+    return Path(sys.prefix)
+
+
+@pytest.fixture
+def ament_env(monkeypatch, installed_prefix):
+    """Point ament_index_python at the installed prefix alone."""
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(installed_prefix))
+    return installed_prefix
+
+
+def _ros2run_executable_path(package_name, executable_name):
+    """Find an executable as ``ros2 run`` does (ros2run.api of ROS 2 Jazzy).
+
+    ``ros2 run`` takes the package's prefix from the ament index, walks
+    ``<prefix>/lib/<package>`` (skipping folders that start with a dot), keeps the files
+    that the user may execute, and wants exactly one whose name is the executable's.
+    """
+    from ament_index_python.packages import get_package_prefix
+
+    base_path = os.path.join(get_package_prefix(package_name), 'lib', package_name)
+    matches = []
+    for dirpath, dirnames, filenames in os.walk(base_path):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith('.'))
+        for filename in sorted(filenames):
+            path = os.path.join(dirpath, filename)
+            if os.access(path, os.X_OK) and filename == executable_name:
+                matches.append(path)
+    assert len(matches) <= 1, f'several executables named {executable_name}: {matches}'
+    return matches[0] if matches else None
+
+
+def _expected_launcher_tail(module, function):
+    return [f'from {module} import {function}', '', f'sys.exit({function}())']
+
+
+# --- installed layout ------------------------------------------------------------------
+
+
+def test_ament_index_finds_the_package(ament_env):
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+    assert Path(get_package_prefix(PACKAGE)) == ament_env
+    share = Path(get_package_share_directory(PACKAGE))
+    assert share == ament_env / 'share' / PACKAGE
+    marker = ament_env / 'share/ament_index/resource_index/packages' / PACKAGE
+    assert marker.is_file()
+
+
+def test_installed_package_xml(ament_env):
+    from ament_index_python.packages import get_package_share_directory
+
+    path = Path(get_package_share_directory(PACKAGE)) / 'package.xml'
+    assert path.read_bytes() == (REPO / 'package.xml').read_bytes(), (
+        f'{path} differs from the checkout: reinstall the project'
+    )
+    root = ET.parse(path).getroot()
+    assert root.tag == 'package'
+    assert root.get('format') == '3'
+    assert root.findtext('name') == PACKAGE
+    assert root.findtext('version') == gyro_nodes.__version__
+    assert root.findtext('export/build_type') == 'ament_python'
+    assert {e.text for e in root.iter('exec_depend')} >= EXEC_DEPENDS
+
+
+def test_installed_config_directory(ament_env):
+    from ament_index_python.packages import get_package_share_directory
+
+    config = Path(get_package_share_directory(PACKAGE)) / 'config'
+    assert config.is_dir()
+    for source in sorted((REPO / 'config').glob('*.yaml')):
+        installed = config / source.name
+        assert installed.is_file(), f'{source.name} is not installed in {config}'
+        assert installed.read_bytes() == source.read_bytes(), f'{installed} is stale'
+
+
+def test_installed_executables(ament_env):
+    lib = ament_env / 'lib' / PACKAGE
+    found = {p.name for p in lib.iterdir() if p.is_file() and os.access(p, os.X_OK)}
+    assert found == set(EXECUTABLES)
+    for name, (module, function) in EXECUTABLES.items():
+        text = (lib / name).read_text()
+        assert text == (REPO / 'launchers' / name).read_text(), f'{lib / name} is stale'
+        lines = text.splitlines()
+        assert lines[0] == '#!/bin/sh'
+        assert lines[-3:] == _expected_launcher_tail(module, function)
+
+
+@pytest.mark.parametrize('name', sorted(EXECUTABLES))
+def test_ros2_run_finds_executable(ament_env, name):
+    assert _ros2run_executable_path(PACKAGE, name) == str(ament_env / 'lib' / PACKAGE / name)
+
+
+# --- launchers in the checkout ---------------------------------------------------------
+
+
+def test_launchers_in_checkout():
+    launchers = REPO / 'launchers'
+    assert {p.name for p in launchers.iterdir()} == set(EXECUTABLES)
+    for name, (module, function) in EXECUTABLES.items():
+        path = launchers / name
+        assert os.access(path, os.X_OK), f'{path} is not executable'
+        text = path.read_text()
+        compile(text, str(path), 'exec')
+        assert text.splitlines()[-3:] == _expected_launcher_tail(module, function)
+
+
+def _write_fake_python(path):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('#!/bin/sh\necho "$0" "$@"\n')
+    path.chmod(0o755)
+
+
+def _run_launcher(launcher, env_path):
+    env = dict(os.environ, PATH=env_path)
+    result = subprocess.run(
+        [str(launcher), '--ros-args', '-p', 'x:=1'], env=env, capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr
+    return result.stdout.strip()
+
+
+def test_launcher_runs_the_python_of_its_prefix(tmp_path):
+    """A launcher in <prefix>/lib/gyro_nodes runs <prefix>/bin/python3, whatever PATH says."""
+    prefix = tmp_path / 'prefix'
+    launcher = prefix / 'lib' / PACKAGE / 'roll_generator'
+    launcher.parent.mkdir(parents=True)
+    shutil.copy2(REPO / 'launchers' / 'roll_generator', launcher)
+    _write_fake_python(prefix / 'bin' / 'python3')
+    _write_fake_python(tmp_path / 'elsewhere' / 'python3')
+
+    path = f'{tmp_path / "elsewhere"}{os.pathsep}{os.environ.get("PATH", "")}'
+    expected = f'{prefix / "bin" / "python3"} {launcher} --ros-args -p x:=1'
+    assert _run_launcher(launcher, path) == expected
+
+
+def test_launcher_falls_back_on_python3_from_path(tmp_path):
+    """With no interpreter in its prefix, a launcher runs python3 from PATH."""
+    launcher = tmp_path / 'prefix' / 'lib' / PACKAGE / 'roll_generator'
+    launcher.parent.mkdir(parents=True)
+    shutil.copy2(REPO / 'launchers' / 'roll_generator', launcher)
+    _write_fake_python(tmp_path / 'elsewhere' / 'python3')
+
+    path = f'{tmp_path / "elsewhere"}{os.pathsep}{os.environ.get("PATH", "")}'
+    expected = f'{tmp_path / "elsewhere" / "python3"} {launcher} --ros-args -p x:=1'
+    assert _run_launcher(launcher, path) == expected
+
+
+# --- sources ---------------------------------------------------------------------------
+
+
+def test_importing_the_package_does_not_import_rclpy():
+    code = 'import sys, gyro_nodes; print(sorted(m for m in sys.modules if "rclpy" in m))'
+    result = subprocess.run(
+        [sys.executable, '-c', code], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert result.stdout.strip() == '[]'
+
+
+def test_ruff_check():
+    command = [sys.executable, '-m', 'ruff', 'check', 'gyro_nodes', 'msgs_util', 'tests']
+    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
+    assert result.returncode == 0, (
+        f'`{" ".join(command[2:])}` found problems:\n{result.stdout}{result.stderr}'
+    )
