@@ -1,0 +1,76 @@
+"""Conversions between numpy arrays and ROS 2 messages, and MCAP bag reading and writing.
+
+The bag layer writes and reads rosbag2 (Jazzy, MCAP storage) bag directories and knows
+nothing about nodes. Importing this package does not import rclpy: serialization imports
+it when first needed.
+"""
+
+from .cdr import serialize_message
+from .convert import (
+    ImuBatch,
+    JointStateArrays,
+    arrays_to_joint_state,
+    decode_imu_batch,
+    euler_angle,
+    imu_batch_to_roll,
+    imu_to_roll,
+    joint_state_to_arrays,
+    ns_to_stamp,
+    roll_to_imu,
+    stamp_to_ns,
+)
+from .errors import BagCorruptError
+from .mcap_io import (
+    BagMessage,
+    BagReader,
+    BagWriter,
+    RawMessage,
+    TopicInfo,
+    bag_info,
+    format_info,
+    read_metadata_yaml,
+)
+from .qos import default_qos_profile
+from .recovery import LostChunk, RecoveryReport, recover_bag
+from .schema import (
+    SchemaDefinition,
+    SchemaNotFoundError,
+    message_class,
+    message_definition,
+    ros2msg_definition,
+    type_description_hash,
+)
+
+__all__ = [
+    'BagCorruptError',
+    'BagMessage',
+    'BagReader',
+    'BagWriter',
+    'ImuBatch',
+    'JointStateArrays',
+    'LostChunk',
+    'RawMessage',
+    'RecoveryReport',
+    'SchemaDefinition',
+    'SchemaNotFoundError',
+    'TopicInfo',
+    'arrays_to_joint_state',
+    'bag_info',
+    'decode_imu_batch',
+    'default_qos_profile',
+    'euler_angle',
+    'format_info',
+    'imu_batch_to_roll',
+    'imu_to_roll',
+    'joint_state_to_arrays',
+    'message_class',
+    'message_definition',
+    'ns_to_stamp',
+    'read_metadata_yaml',
+    'recover_bag',
+    'roll_to_imu',
+    'ros2msg_definition',
+    'serialize_message',
+    'stamp_to_ns',
+    'type_description_hash',
+]

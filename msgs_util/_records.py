@@ -1,0 +1,502 @@
+"""Record-level MCAP reading that survives truncation and corruption.
+
+The MCAP library's readers trust the file: a record cut by a crash or a flipped byte ends in
+an exception from deep inside it (or, for a short read, in silently wrong data). Here every
+record is bounds-checked before it is parsed, chunks are decompressed and their CRC checked
+one by one, and a linear scan (:func:`scan_file`) walks the data section record by record,
+without the summary, re-synchronizing on the next plausible Chunk record after damage.
+
+The layouts are those of the MCAP specification (https://mcap.dev/spec). This module knows
+nothing about ROS.
+"""
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+from io import BytesIO
+from typing import Optional
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    ChunkIndex,
+    Footer,
+    Header,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
+
+__all__ = []  # private: used by mcap_io and recovery
+
+MAGIC = b'\x89MCAP0\r\n'
+RECORD_HEADER = struct.Struct('<BQ')
+MESSAGE_HEADER = struct.Struct('<HIQQ')  # channel id, sequence, log time, publish time
+CHUNK_HEADER = struct.Struct('<QQQII')  # start, end, uncompressed size, crc, compression len
+FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4
+_U64 = struct.Struct('<Q')
+_KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
+_MAX_COMPRESSION_NAME = 16
+
+
+class RecordError(ValueError):
+    """A record is cut short, inconsistent, or its chunk does not decompress or check."""
+
+
+class _StrictStream(ReadDataStream):
+    """A ReadDataStream that fails on a short read instead of returning fewer bytes."""
+
+    def read(self, length):
+        data = super().read(length)
+        if len(data) != length:
+            raise EndOfFile()
+        return data
+
+
+def parse_record(cls, body):
+    """Parse the body of a non-message record with the mcap class ``cls``, strictly."""
+    try:
+        return cls.read(_StrictStream(BytesIO(body)))
+    except (EndOfFile, UnicodeDecodeError, struct.error) as error:
+        raise RecordError(f'{cls.__name__} record is malformed ({type(error).__name__})') from None
+
+
+@dataclass
+class ChunkHeader:
+    """The fixed fields of a Chunk record and where its compressed records lie."""
+
+    message_start_time: int
+    message_end_time: int
+    uncompressed_size: int
+    uncompressed_crc: int
+    compression: str
+    records_start: int  # offset of the compressed records in the chunk body
+    records_length: int
+
+
+def parse_chunk_header(body):
+    """Parse the fixed part of a Chunk record body; raise RecordError if inconsistent."""
+    if len(body) < CHUNK_HEADER.size:
+        raise RecordError('Chunk record is shorter than its fixed fields')
+    start, end, size, crc, name_length = CHUNK_HEADER.unpack_from(body, 0)
+    pos = CHUNK_HEADER.size
+    if name_length > _MAX_COMPRESSION_NAME or pos + name_length + 8 > len(body):
+        raise RecordError('Chunk record has an invalid compression name')
+    try:
+        compression = bytes(body[pos : pos + name_length]).decode('ascii')
+    except UnicodeDecodeError:
+        raise RecordError('Chunk record has an invalid compression name') from None
+    pos += name_length
+    (records_length,) = _U64.unpack_from(body, pos)
+    pos += 8
+    if pos + records_length > len(body):
+        raise RecordError('Chunk record is shorter than its compressed records')
+    return ChunkHeader(start, end, size, crc, compression, pos, records_length)
+
+
+def decompress_chunk(header, body, validate_crc=True):
+    """Return the uncompressed records of a chunk; raise RecordError if they do not check."""
+    data = body[header.records_start : header.records_start + header.records_length]
+    try:
+        if header.compression == 'zstd':
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(
+                data, max_output_size=header.uncompressed_size
+            )
+        elif header.compression == 'lz4':
+            import lz4.frame
+
+            out = lz4.frame.decompress(data)
+        elif header.compression == '':
+            out = bytes(data)
+        else:
+            raise RecordError(f'chunk compression {header.compression!r} is not supported')
+    except RecordError:
+        raise
+    except Exception as error:  # zstandard.ZstdError, RuntimeError from lz4, MemoryError...
+        raise RecordError(f'chunk does not decompress ({header.compression}: {error})') from None
+    if len(out) != header.uncompressed_size:
+        raise RecordError(
+            f'chunk decompresses to {len(out)} bytes, its header says {header.uncompressed_size}'
+        )
+    if validate_crc and header.uncompressed_crc != 0:
+        crc = zlib.crc32(out)
+        if crc != header.uncompressed_crc:
+            raise RecordError(
+                f'chunk CRC mismatch (stored {header.uncompressed_crc:#010x}, '
+                f'computed {crc:#010x})'
+            )
+    return out
+
+
+def chunk_records(data):
+    """Split uncompressed chunk records into messages, schemas and channels.
+
+    Returns
+    -------
+    messages : list of tuple
+        ``(channel_id, sequence, log_time, publish_time, data)`` in file order.
+    schemas : list of mcap.records.Schema
+    channels : list of mcap.records.Channel
+
+    Raises
+    ------
+    RecordError
+        If a record runs past the end of the chunk or is malformed.
+    """
+    messages = []
+    schemas = []
+    channels = []
+    append = messages.append
+    unpack_record = RECORD_HEADER.unpack_from
+    unpack_message = MESSAGE_HEADER.unpack_from
+    n = len(data)
+    pos = 0
+    while pos < n:
+        if pos + 9 > n:
+            raise RecordError('chunk ends inside a record header')
+        opcode, length = unpack_record(data, pos)
+        body = pos + 9
+        end = body + length
+        if end > n:
+            raise RecordError(f'record (opcode {opcode:#04x}) runs past the end of its chunk')
+        if opcode == 0x05:
+            if length < MESSAGE_HEADER.size:
+                raise RecordError('Message record is shorter than its fixed fields')
+            channel_id, sequence, log_time, publish_time = unpack_message(data, body)
+            append((channel_id, sequence, log_time, publish_time, data[body + 22 : end]))
+        elif opcode == Opcode.SCHEMA:
+            schemas.append(parse_record(Schema, data[body:end]))
+        elif opcode == Opcode.CHANNEL:
+            channels.append(parse_record(Channel, data[body:end]))
+        pos = end
+    return messages, schemas, channels
+
+
+def read_footer(stream, size):
+    """Read and check the footer and closing magic of a seekable file of ``size`` bytes.
+
+    Returns
+    -------
+    mcap.records.Footer
+
+    Raises
+    ------
+    RecordError
+        If the file does not end with a footer and the magic.
+    """
+    tail = FOOTER_RECORD_SIZE + len(MAGIC)
+    if size < len(MAGIC) + tail:
+        raise RecordError(f'the file has only {size} bytes, too few for an MCAP file')
+    stream.seek(size - tail)
+    data = stream.read(tail)
+    if data[-len(MAGIC) :] != MAGIC:
+        raise RecordError('the file does not end with the MCAP magic: it was not finished')
+    opcode, length = RECORD_HEADER.unpack_from(data, 0)
+    if opcode != Opcode.FOOTER or length != FOOTER_RECORD_SIZE - 9:
+        raise RecordError('the record before the closing magic is not a Footer')
+    return parse_record(Footer, data[9:FOOTER_RECORD_SIZE])
+
+
+@dataclass
+class Summary:
+    """The summary section of a finished file."""
+
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    statistics: Optional[Statistics] = None
+    chunk_indexes: list = field(default_factory=list)
+    metadata_indexes: list = field(default_factory=list)
+
+
+def read_summary(stream, size, footer):
+    """Read, CRC-check and parse the summary section that ``footer`` points to.
+
+    Raises
+    ------
+    RecordError
+        If the summary runs out of the file, its CRC fails or a record is malformed.
+    """
+    summary = Summary()
+    footer_start = size - FOOTER_RECORD_SIZE - len(MAGIC)
+    if footer.summary_start == 0:
+        return None
+    if not len(MAGIC) <= footer.summary_start <= footer_start:
+        raise RecordError(f'the footer points to a summary at {footer.summary_start}, outside')
+    stream.seek(footer.summary_start)
+    data = stream.read(footer_start - footer.summary_start)
+    if footer.summary_crc != 0:
+        footer_prefix = struct.pack(
+            '<BQQQ',
+            Opcode.FOOTER,
+            FOOTER_RECORD_SIZE - 9,
+            footer.summary_start,
+            footer.summary_offset_start,
+        )
+        crc = zlib.crc32(footer_prefix, zlib.crc32(data))
+        if crc != footer.summary_crc:
+            raise RecordError('summary CRC mismatch: the summary section is corrupted')
+    pos = 0
+    while pos < len(data):
+        if pos + 9 > len(data):
+            raise RecordError('the summary section ends inside a record header')
+        opcode, length = RECORD_HEADER.unpack_from(data, pos)
+        end = pos + 9 + length
+        if end > len(data):
+            raise RecordError('a summary record runs past the summary section')
+        body = data[pos + 9 : end]
+        if opcode == Opcode.SCHEMA:
+            schema = parse_record(Schema, body)
+            summary.schemas[schema.id] = schema
+        elif opcode == Opcode.CHANNEL:
+            channel = parse_record(Channel, body)
+            summary.channels[channel.id] = channel
+        elif opcode == Opcode.STATISTICS:
+            summary.statistics = parse_record(Statistics, body)
+        elif opcode == Opcode.CHUNK_INDEX:
+            summary.chunk_indexes.append(parse_record(ChunkIndex, body))
+        elif opcode == Opcode.METADATA_INDEX:
+            summary.metadata_indexes.append(parse_record(MetadataIndex, body))
+        pos = end
+    for index in summary.chunk_indexes:
+        if index.chunk_start_offset + index.chunk_length > footer.summary_start:
+            raise RecordError(
+                f'a chunk index points to bytes {index.chunk_start_offset}..'
+                f'{index.chunk_start_offset + index.chunk_length}, past the data section'
+            )
+    return summary
+
+
+def read_chunk_at(stream, offset, length, validate_crc=True):
+    """Read the Chunk record at ``offset`` (``length`` bytes with its record header).
+
+    Returns
+    -------
+    header : ChunkHeader
+    data : bytes
+        The uncompressed records.
+    """
+    stream.seek(offset)
+    record = stream.read(length)
+    if len(record) != length or length < 9:
+        raise RecordError(f'the chunk at byte {offset} is cut short')
+    opcode, body_length = RECORD_HEADER.unpack_from(record, 0)
+    if opcode != Opcode.CHUNK or body_length != length - 9:
+        raise RecordError(f'no Chunk record of the indexed length at byte {offset}')
+    body = memoryview(record)[9:]
+    header = parse_chunk_header(body)
+    return header, decompress_chunk(header, body, validate_crc)
+
+
+@dataclass
+class ChunkReport:
+    """What a linear scan found about one Chunk record."""
+
+    offset: int
+    length: int
+    message_start_time: Optional[int] = None  # None when the header is unreadable
+    message_end_time: Optional[int] = None
+    ok: bool = False
+    reason: str = ''
+    message_count: int = 0  # messages parsed out of an intact chunk
+    indexed_counts: dict = field(default_factory=dict)  # channel id -> count, from indexes
+
+
+@dataclass
+class ScanResult:
+    """Everything a linear scan of an MCAP file could read, and what it could not."""
+
+    size: int
+    header: Optional[Header] = None
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    chunks: list = field(default_factory=list)
+    loose_messages: int = 0  # Message records outside chunks
+    metadata: list = field(default_factory=list)
+    statistics: Optional[Statistics] = None
+    finished: bool = False  # footer and closing magic found
+    truncated: bool = False
+    bytes_skipped: int = 0
+    problems: list = field(default_factory=list)
+
+    @property
+    def intact_chunks(self):
+        return [c for c in self.chunks if c.ok]
+
+    @property
+    def intact_messages(self):
+        return self.loose_messages + sum(c.message_count for c in self.chunks if c.ok)
+
+
+def _plausible_chunk(data, pos, size):
+    """Whether a whole, self-consistent Chunk record starts at ``pos``."""
+    if pos + 9 + CHUNK_HEADER.size + 8 > size:
+        return False
+    opcode, length = RECORD_HEADER.unpack_from(data, pos)
+    if opcode != Opcode.CHUNK or pos + 9 + length > size:
+        return False
+    name_length = struct.unpack_from('<I', data, pos + 9 + CHUNK_HEADER.size - 4)[0]
+    if name_length > _MAX_COMPRESSION_NAME:
+        return False
+    name_end = pos + 9 + CHUNK_HEADER.size + name_length
+    if name_end + 8 > size or bytes(data[name_end - name_length : name_end]) not in (
+        b'',
+        b'zstd',
+        b'lz4',
+    ):
+        return False
+    (records_length,) = _U64.unpack_from(data, name_end)
+    return CHUNK_HEADER.size + name_length + 8 + records_length == length
+
+
+def _resync(data, pos, size):
+    """Return the offset of the next plausible Chunk record after ``pos``, or None."""
+    find = data.find
+    start = pos + 1
+    while True:
+        start = find(b'\x06', start)
+        if start < 0:
+            return None
+        if _plausible_chunk(data, start, size):
+            return start
+        start += 1
+
+
+def scan_file(data, on_chunk=None, on_message=None):
+    """Walk the records of an MCAP file in order, tolerating truncation and corruption.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The whole file (``bytes`` or an ``mmap``).
+    on_chunk : callable, optional
+        Called as ``on_chunk(result, report, messages)`` for each intact chunk, with the
+        :class:`ScanResult` so far (its schemas and channels include those of this chunk)
+        and the messages of :func:`chunk_records`.
+    on_message : callable, optional
+        Called as ``on_message(result, message)`` with each
+        ``(channel_id, sequence, log_time, publish_time, data)`` Message record found
+        outside chunks.
+
+    Returns
+    -------
+    ScanResult
+    """
+    size = len(data)
+    result = ScanResult(size=size)
+    problems = result.problems
+    if bytes(data[: len(MAGIC)]) != MAGIC:
+        problems.append('the file does not start with the MCAP magic')
+    pos = len(MAGIC)
+    in_summary = False
+    last_chunk = None
+    while pos < size:
+        if size - pos < 9:
+            result.truncated = True
+            result.bytes_skipped += size - pos
+            problems.append(f'the file ends inside a record header at byte {pos}')
+            break
+        opcode, length = RECORD_HEADER.unpack_from(data, pos)
+        end = pos + 9 + length
+        # Opcodes 0x80-0xff are private records, which a reader skips.
+        if (opcode not in _KNOWN_OPCODES and opcode < 0x80) or end > size:
+            what = (
+                f'unknown record opcode {opcode:#04x}'
+                if opcode not in _KNOWN_OPCODES
+                else f'a {Opcode(opcode).name} record of {length} bytes runs past the end'
+            )
+            following = _resync(data, pos, size)
+            if following is None:
+                result.truncated = True
+                result.bytes_skipped += size - pos
+                problems.append(
+                    f'at byte {pos}: {what}; the {size - pos} bytes from there to the end '
+                    'of the file hold no whole chunk (truncated or corrupted)'
+                )
+                if opcode == Opcode.CHUNK and pos + 9 + CHUNK_HEADER.size <= size:
+                    start, stop = struct.unpack_from('<QQ', data, pos + 9)
+                    result.chunks.append(
+                        ChunkReport(pos, size - pos, start, stop, False, 'cut short')
+                    )
+                break
+            result.bytes_skipped += following - pos
+            problems.append(
+                f'at byte {pos}: {what}; skipped {following - pos} bytes to the next chunk'
+            )
+            pos = following
+            continue
+        body = data[pos + 9 : end]
+        try:
+            if opcode == Opcode.CHUNK:
+                last_chunk = _scan_chunk(result, pos, 9 + length, body, on_chunk)
+            elif opcode == Opcode.MESSAGE_INDEX:
+                index = parse_record(MessageIndex, body)
+                if last_chunk is not None:
+                    last_chunk.indexed_counts[index.channel_id] = len(index.records)
+            elif opcode == Opcode.MESSAGE:
+                if length < MESSAGE_HEADER.size:
+                    raise RecordError('Message record is shorter than its fixed fields')
+                result.loose_messages += 1
+                if on_message is not None:
+                    on_message(result, (*MESSAGE_HEADER.unpack_from(body, 0), bytes(body[22:])))
+            elif opcode == Opcode.SCHEMA:
+                schema = parse_record(Schema, body)
+                result.schemas.setdefault(schema.id, schema)
+            elif opcode == Opcode.CHANNEL:
+                channel = parse_record(Channel, body)
+                result.channels.setdefault(channel.id, channel)
+            elif opcode == Opcode.HEADER:
+                result.header = parse_record(Header, body)
+            elif opcode == Opcode.METADATA:
+                result.metadata.append(parse_record(Metadata, body))
+            elif opcode == Opcode.STATISTICS:
+                result.statistics = parse_record(Statistics, body)
+            elif opcode == Opcode.DATA_END:
+                in_summary = True
+                last_chunk = None
+            elif opcode == Opcode.FOOTER:
+                if bytes(data[end : end + len(MAGIC)]) == MAGIC:
+                    result.finished = True
+                else:
+                    result.truncated = True
+                    problems.append('the footer is not followed by the closing magic')
+                pos = end
+                break
+        except RecordError as error:
+            where = 'summary' if in_summary else 'data section'
+            problems.append(f'at byte {pos} ({where}): {error}')
+            result.bytes_skipped += 9 + length
+        pos = end
+    if not result.finished and not result.truncated:
+        result.truncated = True
+        problems.append('the file has no footer: the writer did not finish it')
+    return result
+
+
+def _scan_chunk(result, offset, length, body, on_chunk):
+    report = ChunkReport(offset, length)
+    result.chunks.append(report)
+    try:
+        header = parse_chunk_header(body)
+        report.message_start_time = header.message_start_time
+        report.message_end_time = header.message_end_time
+        messages, schemas, channels = chunk_records(decompress_chunk(header, body))
+    except RecordError as error:
+        report.reason = str(error)
+        result.problems.append(f'chunk at byte {offset} skipped: {error}')
+        result.bytes_skipped += length
+        return report
+    for schema in schemas:
+        result.schemas.setdefault(schema.id, schema)
+    for channel in channels:
+        result.channels.setdefault(channel.id, channel)
+    report.ok = True
+    report.message_count = len(messages)
+    if on_chunk is not None:
+        on_chunk(result, report, messages)
+    return report

@@ -1,0 +1,402 @@
+"""Conversions between numpy arrays and common_interfaces messages.
+
+Times cross every boundary as integer nanoseconds (``builtin_interfaces/Time`` is
+``sec + nanosec``); angles are radians, rates radians per second.
+
+Roll in an ``sensor_msgs/Imu`` (REP-145 conventions): the orientation is the rotation by the
+roll angle about the instrument's roll axis, the angular velocity is the roll rate on that
+axis, and a field the source does not measure is flagged by ``-1`` in element 0 of its
+covariance (``linear_acceleration`` always; ``orientation`` in the rate-only form).
+
+Reading an angle back from a general orientation uses the aerospace Z-Y-X (yaw, pitch,
+roll) Euler angles of the quaternion: axis ``'x'`` gives the roll angle, ``'y'`` the
+pitch, ``'z'`` the yaw. For a pure rotation about the axis this is the rotation angle, in
+``(-pi, pi]`` for x and z and in ``[-pi/2, pi/2]`` for y.
+
+The vectorized decoder :func:`decode_imu_batch` reads many serialized Imu messages at once
+with numpy, from the fixed CDR layout of the type.
+"""
+
+import math
+import operator
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    'ImuBatch',
+    'JointStateArrays',
+    'arrays_to_joint_state',
+    'decode_imu_batch',
+    'euler_angle',
+    'imu_batch_to_roll',
+    'imu_to_roll',
+    'joint_state_to_arrays',
+    'ns_to_stamp',
+    'roll_to_imu',
+    'stamp_to_ns',
+]
+
+_NS = 1_000_000_000
+_AXES = {'x': 0, 'y': 1, 'z': 2}
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+def stamp_to_ns(stamp):
+    """Return a ``builtin_interfaces/Time`` (or Duration) as integer nanoseconds.
+
+    Examples
+    --------
+    >>> from builtin_interfaces.msg import Time
+    >>> stamp_to_ns(Time(sec=1, nanosec=5))
+    1000000005
+    """
+    return int(stamp.sec) * _NS + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns):
+    """Return integer nanoseconds as a ``builtin_interfaces/Time``.
+
+    Parameters
+    ----------
+    ns : int
+        Nanoseconds; negative times get a negative ``sec`` and ``0 <= nanosec < 1e9``.
+
+    Returns
+    -------
+    builtin_interfaces.msg.Time
+
+    Raises
+    ------
+    TypeError
+        If ``ns`` is not an integer (a float would silently lose nanoseconds).
+    ValueError
+        If the seconds do not fit the message's int32.
+    """
+    from builtin_interfaces.msg import Time
+
+    sec, nanosec = divmod(_index(ns, 'ns'), _NS)
+    if not _INT32[0] <= sec <= _INT32[1]:
+        raise ValueError(f'ns should give seconds within int32, got {sec} s')
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _index(value, name):
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise TypeError(f'{name} should be an integer, got {value!r}') from None
+
+
+def _axis(axis):
+    try:
+        return _AXES[axis]
+    except KeyError:
+        raise ValueError(f"axis should be 'x', 'y' or 'z', got {axis!r}") from None
+
+
+def euler_angle(quaternion, axis='x'):
+    """Return the Z-Y-X Euler angle of a quaternion that belongs to a body axis.
+
+    Parameters
+    ----------
+    quaternion : array_like, shape (..., 4)
+        ``(x, y, z, w)``, as in ``geometry_msgs/Quaternion``; need not be normalized.
+    axis : {'x', 'y', 'z'}
+        ``'x'`` roll, ``'y'`` pitch, ``'z'`` yaw.
+
+    Returns
+    -------
+    ndarray or float, shape (...)
+
+    Notes
+    -----
+    With ``R = Rz(yaw) Ry(pitch) Rx(roll)`` and ``n = |q|^2``::
+
+        roll  = atan2(2 (w x + y z), w^2 - x^2 - y^2 + z^2)
+        pitch = asin(2 (w y - z x) / n)
+        yaw   = atan2(2 (w z + x y), w^2 + x^2 - y^2 - z^2)
+
+    These are scale-invariant, so a quaternion that drifted off unit norm gives the same
+    angles as its normalized self.
+    """
+    q = np.asarray(quaternion, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f'quaternion should have shape (..., 4), got {q.shape}')
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    index = _axis(axis)
+    if index == 0:
+        angle = np.arctan2(2 * (w * x + y * z), w * w - x * x - y * y + z * z)
+    elif index == 1:
+        norm2 = w * w + x * x + y * y + z * z
+        with np.errstate(invalid='ignore', divide='ignore'):  # a zero quaternion gives nan
+            angle = np.arcsin(np.clip(2 * (w * y - z * x) / norm2, -1.0, 1.0))
+    else:
+        angle = np.arctan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
+    return float(angle) if np.ndim(angle) == 0 else angle
+
+
+def roll_to_imu(
+    t_ns, angle_rad, rate_rad_s, frame_id, axis='x', *, angle_var_rad2=None, rate_var_rad2_s2=None
+):
+    """Return a ``sensor_msgs/Imu`` carrying a roll angle and rate about one body axis.
+
+    Parameters
+    ----------
+    t_ns : int
+        Header stamp, nanoseconds.
+    angle_rad : float or None
+        Roll angle; ``None`` for the rate-only form (orientation not provided).
+    rate_rad_s : float
+        Roll rate, the angular velocity on ``axis``.
+    frame_id : str
+        Header frame.
+    axis : {'x', 'y', 'z'}, optional
+        The body axis of the roll.
+    angle_var_rad2, rate_var_rad2_s2 : float, optional
+        Variances to put on the diagonal entry of ``axis`` in the orientation and angular
+        velocity covariances; by default those stay all zero ("unknown", sensor_msgs).
+
+    Returns
+    -------
+    sensor_msgs.msg.Imu
+        Orientation ``(sin(a/2) e_axis, cos(a/2))``; ``orientation_covariance[0] = -1`` if
+        ``angle_rad`` is None (then the orientation is the identity);
+        ``linear_acceleration_covariance[0] = -1`` always.
+    """
+    from sensor_msgs.msg import Imu
+
+    index = _axis(axis)
+    msg = Imu()
+    msg.header.stamp = ns_to_stamp(t_ns)
+    msg.header.frame_id = frame_id
+    if angle_rad is None:
+        msg.orientation_covariance[0] = -1.0
+    else:
+        half = 0.5 * float(angle_rad)
+        setattr(msg.orientation, 'xyz'[index], math.sin(half))
+        msg.orientation.w = math.cos(half)
+        if angle_var_rad2 is not None:
+            msg.orientation_covariance[4 * index] = float(angle_var_rad2)
+    setattr(msg.angular_velocity, 'xyz'[index], float(rate_rad_s))
+    if rate_var_rad2_s2 is not None:
+        msg.angular_velocity_covariance[4 * index] = float(rate_var_rad2_s2)
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+def imu_to_roll(msg, axis='x'):
+    """Return ``(t_ns, angle_rad, rate_rad_s)`` from a ``sensor_msgs/Imu``.
+
+    Parameters
+    ----------
+    msg : sensor_msgs.msg.Imu
+    axis : {'x', 'y', 'z'}, optional
+        The body axis: the angle is the Z-Y-X Euler angle of that axis (roll, pitch or
+        yaw, see :func:`euler_angle`), the rate the angular velocity on it.
+
+    Returns
+    -------
+    tuple
+        ``(t_ns: int, angle_rad: float, nan if orientation_covariance[0] == -1,
+        rate_rad_s: float)``.
+    """
+    index = _axis(axis)
+    t_ns = stamp_to_ns(msg.header.stamp)
+    if msg.orientation_covariance[0] == -1.0:
+        angle = math.nan
+    else:
+        o = msg.orientation
+        angle = euler_angle((o.x, o.y, o.z, o.w), axis)
+    rate = float(getattr(msg.angular_velocity, 'xyz'[index]))
+    return t_ns, angle, rate
+
+
+class JointStateArrays(NamedTuple):
+    """The arrays of a ``sensor_msgs/JointState``."""
+
+    t_ns: int
+    names: list
+    positions: np.ndarray
+    velocities: np.ndarray
+
+
+def joint_state_to_arrays(msg):
+    """Return ``JointStateArrays(t_ns, names, positions, velocities)`` of a JointState.
+
+    ``velocities`` is empty when the message has none (the field is optional); efforts
+    are left out (read ``msg.effort``).
+    """
+    return JointStateArrays(
+        stamp_to_ns(msg.header.stamp),
+        list(msg.name),
+        np.array(msg.position, dtype=float),
+        np.array(msg.velocity, dtype=float),
+    )
+
+
+def arrays_to_joint_state(t_ns, names, positions, velocities=None, efforts=None, frame_id=''):
+    """Return a ``sensor_msgs/JointState``.
+
+    Parameters
+    ----------
+    t_ns : int
+        Header stamp, nanoseconds.
+    names : sequence of str
+    positions : array_like, shape (n,)
+    velocities, efforts : array_like, shape (n,), optional
+        Left empty when not given, as the message definition allows.
+    frame_id : str, optional
+
+    Raises
+    ------
+    ValueError
+        If an array does not have one entry per name.
+    """
+    from sensor_msgs.msg import JointState
+
+    names = [str(n) for n in names]
+    arrays = {}
+    for field, values in (('position', positions), ('velocity', velocities), ('effort', efforts)):
+        if values is None:
+            arrays[field] = []
+            continue
+        values = np.asarray(values, dtype=float)
+        if values.shape != (len(names),):
+            raise ValueError(
+                f'{field} should have shape ({len(names)},), one per name, got {values.shape}'
+            )
+        arrays[field] = values.tolist()
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(t_ns)
+    msg.header.frame_id = frame_id
+    msg.name = names
+    msg.position = arrays['position']
+    msg.velocity = arrays['velocity']
+    msg.effort = arrays['effort']
+    return msg
+
+
+class ImuBatch(NamedTuple):
+    """Many Imu messages as arrays, time-major (``n`` messages first).
+
+    Quaternions are ``(x, y, z, w)``; covariances are row-major 3x3 flattened to 9.
+    """
+
+    stamp_ns: np.ndarray  # (n,) int64
+    frame_id: list  # n str, or None when not decoded
+    orientation: np.ndarray  # (n, 4)
+    orientation_covariance: np.ndarray  # (n, 9)
+    angular_velocity: np.ndarray  # (n, 3)
+    angular_velocity_covariance: np.ndarray  # (n, 9)
+    linear_acceleration: np.ndarray  # (n, 3)
+    linear_acceleration_covariance: np.ndarray  # (n, 9)
+
+
+# The 37 float64 after the header, from the first (8-aligned) one: their column ranges.
+_IMU_FIELDS = (
+    ('orientation', 0, 4),
+    ('orientation_covariance', 4, 13),
+    ('angular_velocity', 13, 16),
+    ('angular_velocity_covariance', 16, 25),
+    ('linear_acceleration', 25, 28),
+    ('linear_acceleration_covariance', 28, 37),
+)
+_IMU_DOUBLES = 37
+
+
+def decode_imu_batch(payloads, frame_ids=True):
+    """Decode many CDR-serialized ``sensor_msgs/Imu`` at once.
+
+    Parameters
+    ----------
+    payloads : sequence of bytes
+        Serialized messages, as in a bag (``BagReader.read_raw``) or from
+        ``rclpy.serialization.serialize_message``: little-endian plain CDR (XCDR1,
+        encapsulation ``00 01``).
+    frame_ids : bool, optional
+        Also decode the frame ids (a Python loop; leave off for speed).
+
+    Returns
+    -------
+    ImuBatch
+
+    Raises
+    ------
+    ValueError
+        If a payload is not little-endian CDR or is too short for its frame id.
+
+    Notes
+    -----
+    The layout, with offsets counted from the end of the 4-byte encapsulation header (to
+    which CDR alignment is relative): ``int32 sec`` at 0, ``uint32 nanosec`` at 4, the
+    frame id as ``uint32 L`` (length with its NUL) at 8 and ``L`` bytes at 12, then, from
+    ``align8(12 + L)``, the 37 float64 of orientation (4), its covariance (9), angular
+    velocity (3), its covariance (9), linear acceleration (3) and its covariance (9).
+    When every payload has the same length (the same frame id length), the whole batch is
+    one 2-D view of the joined bytes; otherwise each message's 296 bytes are gathered as
+    rows of a sliding-window view of them.
+    """
+    n = len(payloads)
+    if n == 0:
+        empty = [np.empty((0, k - j)) for _, j, k in _IMU_FIELDS]
+        return ImuBatch(np.empty(0, np.int64), [] if frame_ids else None, *empty)
+    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    buf = np.frombuffer(b''.join(payloads), dtype=np.uint8)
+    if (lengths < 16).any():
+        raise ValueError(f'an Imu payload should have at least 16 bytes, got {lengths.min()}')
+    uniform = bool((lengths == lengths[0]).all())
+    if uniform:
+        rows = buf.reshape(n, int(lengths[0]))
+        head = np.ascontiguousarray(rows[:, :16])
+    else:
+        starts = np.zeros(n, dtype=np.int64)
+        np.cumsum(lengths[:-1], out=starts[1:])
+        # Rows of a sliding-window view: a gather of n rows, with no (n, k) index array.
+        head = np.lib.stride_tricks.sliding_window_view(buf, 16)[starts]
+    if (head[:, 0] != 0).any() or (head[:, 1] != 1).any():
+        bad = int(np.flatnonzero((head[:, 0] != 0) | (head[:, 1] != 1))[0])
+        raise ValueError(
+            f'payload {bad} is not little-endian CDR (encapsulation '
+            f'{bytes(head[bad, :2]).hex()}, expected 0001)'
+        )
+    words = head[:, 4:16].view('<u4')  # sec (as unsigned), nanosec, frame id length
+    sec = words[:, 0].view('<i4').astype(np.int64)
+    stamp_ns = sec * _NS + words[:, 1].astype(np.int64)
+    name_length = words[:, 2].astype(np.int64)
+    first = 4 + ((12 + name_length + 7) & ~7)  # offset of the first float64 in the payload
+    if (first + 8 * _IMU_DOUBLES > lengths).any():
+        bad = int(np.flatnonzero(first + 8 * _IMU_DOUBLES > lengths)[0])
+        raise ValueError(
+            f'payload {bad} has {lengths[bad]} bytes, too few for an Imu with a frame id '
+            f'of {name_length[bad]} bytes'
+        )
+    if uniform and (first == first[0]).all():
+        start = int(first[0])
+        block = np.ascontiguousarray(rows[:, start : start + 8 * _IMU_DOUBLES])
+    else:
+        if uniform:
+            starts = np.arange(n, dtype=np.int64) * int(lengths[0])
+        window = np.lib.stride_tricks.sliding_window_view(buf, 8 * _IMU_DOUBLES)
+        block = window[starts + first]
+    values = block.view('<f8')
+    fields = [np.ascontiguousarray(values[:, j:k]) for _, j, k in _IMU_FIELDS]
+    names = None
+    if frame_ids:
+        names = [
+            bytes(p[16 : 16 + int(size) - 1]).decode('utf-8')
+            for p, size in zip(payloads, name_length)
+        ]
+    return ImuBatch(stamp_ns, names, *fields)
+
+
+def imu_batch_to_roll(batch, axis='x'):
+    """Return ``(t_ns, angle_rad, rate_rad_s)`` arrays from an :class:`ImuBatch`.
+
+    The vectorized :func:`imu_to_roll`: the angle is nan where
+    ``orientation_covariance[:, 0] == -1``.
+    """
+    index = _axis(axis)
+    angle = np.asarray(euler_angle(batch.orientation, axis), dtype=float).reshape(-1)
+    angle = np.where(batch.orientation_covariance[:, 0] == -1.0, np.nan, angle)
+    return batch.stamp_ns, angle, batch.angular_velocity[:, index].copy()

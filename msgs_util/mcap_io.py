@@ -1,0 +1,1221 @@
+"""rosbag2-compatible MCAP bags: writing, reading and ``ros2 bag info``.
+
+A bag is a directory holding ``<name>_0.mcap`` and ``metadata.yaml``, laid out as rosbag2
+Jazzy's MCAP storage plugin writes them (bag metadata version 9), so that ``ros2 bag``,
+Foxglove and the ``rosbags`` package read it. This layer knows nothing about nodes: it takes
+messages (or their CDR bytes) with integer-nanosecond times.
+
+MCAP layout written by :class:`BagWriter`: profile ``ros2``; one Schema per type with the
+``ros2msg`` complete definition (:mod:`msgs_util.schema`); one Channel per topic with
+message encoding ``cdr`` and the metadata keys ``offered_qos_profiles`` (YAML string, see
+:mod:`msgs_util.qos`) and ``topic_type_hash``; zstd-compressed chunks with CRCs, message
+indexes, and a summary with repeated schemas and channels, statistics, chunk and metadata
+indexes; at close a ``rosbag2`` Metadata record holding ``serialized_metadata``. Schemas
+and channels are also written outside the chunks, as soon as a topic is added, so that they
+survive the loss of any chunk.
+
+Crash safety: a chunk is closed, written, flushed and fsync'ed as soon as its log-time span
+reaches ``chunk_duration_ns`` (or its size ``chunk_size``), so a process killed with
+SIGKILL loses at most the chunk it was filling; :func:`msgs_util.recover_bag` rebuilds a
+complete bag from the rest.
+"""
+
+import datetime
+import heapq
+import mmap
+import operator
+import os
+import threading
+import time
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import NamedTuple
+
+import mcap
+import yaml
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel, Metadata, Schema, Statistics
+from mcap.writer import CompressionType, IndexType, Writer
+
+from . import _records
+from .cdr import serialize_message
+from .errors import BagCorruptError, recover_command
+from .qos import default_qos_profile, dump_qos_profiles, load_qos_profiles
+from .schema import (
+    SchemaDefinition,
+    message_class,
+    message_definition,
+    msg_type_name,
+    normalize_type_name,
+    type_description_hash,
+)
+
+__all__ = [
+    'BAG_METADATA_VERSION',
+    'BagMessage',
+    'BagReader',
+    'BagWriter',
+    'RawMessage',
+    'TopicInfo',
+    'bag_info',
+    'format_info',
+    'read_metadata_yaml',
+]
+
+#: rosbag2's bag metadata version in ROS 2 Jazzy.
+BAG_METADATA_VERSION = 9
+_NS = 1_000_000_000
+_LOG_TIME = operator.itemgetter(2)  # of the message tuples of _records.chunk_records
+
+
+def _library():
+    try:
+        version = importlib_metadata.version('gyro_nodes')
+    except importlib_metadata.PackageNotFoundError:
+        version = 'unknown'
+    mcap_version = getattr(mcap, '__version__', None) or importlib_metadata.version('mcap')
+    return f'gyro_nodes msgs_util/{version} (mcap-python/{mcap_version})'
+
+
+def _ns(value, name):
+    try:
+        value = operator.index(value)
+    except TypeError:
+        raise TypeError(
+            f'{name} should be an integer number of nanoseconds, got {value!r}'
+        ) from None
+    if not 0 <= value < 2**64:
+        raise ValueError(f'{name} should be in [0, 2**64) ns, got {value}')
+    return value
+
+
+class TopicInfo(NamedTuple):
+    """A topic of a bag."""
+
+    name: str
+    type: str
+    count: int
+    serialization_format: str
+    qos_profiles: list
+    type_description_hash: str
+
+
+class BagMessage(NamedTuple):
+    """A message read from a bag; ``data`` is the message, or its CDR bytes if raw."""
+
+    topic: str
+    type_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: object
+
+
+class RawMessage(NamedTuple):
+    """A message of :meth:`BagReader.read_raw`: its topic, log time and CDR bytes."""
+
+    topic: str
+    log_time_ns: int
+    data: bytes
+
+
+# --- metadata.yaml ---------------------------------------------------------------------
+
+
+class _MetadataDumper(yaml.SafeDumper):
+    """Dump like yaml-cpp does for rosbag2: indented sequences, ``~`` for null."""
+
+    def increase_indent(self, flow=False, indentless=False):
+        return super().increase_indent(flow, False)
+
+
+_MetadataDumper.add_representer(
+    type(None), lambda dumper, _: dumper.represent_scalar('tag:yaml.org,2002:null', '~')
+)
+
+
+def _bag_metadata(file_name, topics, counts, start_ns, end_ns, custom_data, ros_distro):
+    count = sum(counts.values())
+    if count:
+        duration = end_ns - start_ns
+    else:
+        start_ns = duration = 0
+    return {
+        'version': BAG_METADATA_VERSION,
+        'storage_identifier': 'mcap',
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': start_ns},
+        'message_count': count,
+        'topics_with_message_count': [
+            {
+                'topic_metadata': {
+                    'name': t['name'],
+                    'type': t['type'],
+                    'serialization_format': t['serialization_format'],
+                    'offered_qos_profiles': t['qos_profiles'],
+                    'type_description_hash': t['type_description_hash'],
+                },
+                'message_count': counts.get(t['channel_id'], 0),
+            }
+            for t in topics
+        ],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [file_name],
+        'files': [
+            {
+                'path': file_name,
+                'starting_time': {'nanoseconds_since_epoch': start_ns},
+                'duration': {'nanoseconds': duration},
+                'message_count': count,
+            }
+        ],
+        'custom_data': dict(custom_data) if custom_data else None,
+        'ros_distro': ros_distro,
+    }
+
+
+def _dump_yaml(data):
+    return yaml.dump(data, Dumper=_MetadataDumper, default_flow_style=False, sort_keys=False)
+
+
+def read_metadata_yaml(path):
+    """Return the ``rosbag2_bagfile_information`` mapping of a bag's ``metadata.yaml``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The bag directory or the ``metadata.yaml`` file.
+
+    Returns
+    -------
+    dict or None
+        None if there is no such file.
+
+    Raises
+    ------
+    BagCorruptError
+        If the file is not valid YAML or lacks the ``rosbag2_bagfile_information`` key.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / 'metadata.yaml'
+    if not path.is_file():
+        return None
+    try:
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        return data['rosbag2_bagfile_information']
+    except (yaml.YAMLError, UnicodeDecodeError, TypeError, KeyError) as error:
+        raise BagCorruptError(
+            f'{path} is not a rosbag2 metadata file ({type(error).__name__}: {error})',
+            path=str(path),
+        ) from None
+
+
+# --- writing -----------------------------------------------------------------------------
+
+
+class BagWriter:
+    """Write a rosbag2 (Jazzy, MCAP storage) bag directory.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The bag directory to create. It must not exist, or be empty. The MCAP file is
+        ``<path>/<basename of path>_0.mcap``.
+    chunk_duration_ns : int or None, optional
+        Close a chunk (write, flush and fsync it) when the log times in it span this many
+        nanoseconds; default 1 s. ``0`` puts every message in a chunk of its own; ``None``
+        closes chunks by size only.
+    chunk_size : int, optional
+        Close a chunk when its uncompressed records reach this many bytes.
+    compression : {'zstd', 'lz4', 'none'}, optional
+        Chunk compression.
+    fsync : bool, optional
+        Call ``os.fsync`` after each chunk (on by default; the crash-safety promise rests
+        on it for power loss, not for a killed process).
+    custom_data : dict of str, optional
+        The ``custom_data`` of ``metadata.yaml``.
+    ros_distro : str, optional
+        The ``ros_distro`` of ``metadata.yaml``; default ``$ROS_DISTRO``, else ``jazzy``.
+    metadata_period_ns : int, optional
+        Rewrite ``metadata.yaml`` with the counts so far at a chunk boundary at most this
+        often (wall-clock nanoseconds, default 1 s), so that a killed bag's counts are not
+        far off.
+
+    Notes
+    -----
+    ``metadata.yaml`` is written when the bag is opened and whenever a topic is added, and
+    rewritten with the final counts by :meth:`close`. :meth:`close` is idempotent, safe to
+    call from several threads and from a signal handler: if the handler interrupted a
+    :meth:`write` of the same thread, the close is deferred to the end of that write, so
+    the file is never finished in the middle of a record.
+
+    Examples
+    --------
+    >>> with BagWriter(tmp / 'bag') as bag:  # doctest: +SKIP
+    ...     bag.add_topic('/roll/imu', 'sensor_msgs/msg/Imu')
+    ...     bag.write('/roll/imu', imu_msg, log_time_ns=1_000_000_000)
+    """
+
+    def __init__(
+        self,
+        path,
+        *,
+        chunk_duration_ns=_NS,
+        chunk_size=1024 * 1024,
+        compression='zstd',
+        fsync=True,
+        custom_data=None,
+        ros_distro=None,
+        metadata_period_ns=_NS,
+    ):
+        if chunk_duration_ns is not None:
+            chunk_duration_ns = _ns(chunk_duration_ns, 'chunk_duration_ns')
+        if chunk_size <= 0:
+            raise ValueError(f'chunk_size should be > 0 bytes, got {chunk_size}')
+        compressions = {
+            'zstd': CompressionType.ZSTD,
+            'lz4': CompressionType.LZ4,
+            'none': CompressionType.NONE,
+        }
+        if compression not in compressions:
+            raise ValueError(
+                f'compression should be one of {sorted(compressions)}, got {compression!r}'
+            )
+        self.path = Path(path)
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise FileExistsError(f'{self.path} exists and is not an empty directory')
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.file_name = f'{self.path.resolve().name}_0.mcap'
+        self.mcap_path = self.path / self.file_name
+        self._chunk_duration_ns = chunk_duration_ns
+        self._chunk_size = chunk_size
+        self._fsync = fsync
+        self._custom_data = dict(custom_data or {})
+        self._ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
+        self._metadata_period_ns = _ns(metadata_period_ns, 'metadata_period_ns')
+        self._lock = threading.Lock()
+        self._active = set()  # ids of the threads inside write/add_topic/flush
+        self._close_pending = False
+        self._closed = False
+        self._topics = []  # dicts, in channel id order
+        self._channel_ids = {}  # topic name -> channel id
+        self._channel_types = {}  # channel id -> type name
+        self._schema_ids = {}  # (name, encoding, text) -> schema id
+        self._counts = {}
+        self._start_ns = None
+        self._end_ns = None
+        self._chunk_bytes = 0
+        self._chunk_min_ns = None
+        self._chunk_max_ns = None
+        self._last_metadata_ns = time.monotonic_ns()
+
+        self._stream = open(self.mcap_path, 'xb')
+        try:
+            self._start(compressions[compression])
+        except BaseException:
+            self._stream.close()
+            raise
+
+    def _start(self, compression):
+        self._writer = Writer(
+            self._stream,
+            chunk_size=2**62,  # chunks are closed here, by time and size
+            compression=compression,
+            index_types=IndexType.ALL,
+            repeat_channels=True,
+            repeat_schemas=True,
+            use_chunking=True,
+            use_statistics=True,
+            use_summary_offsets=True,
+            enable_crcs=True,
+        )
+        self._writer.start(profile='ros2', library=_library())
+        self._sync()
+        self._write_metadata_yaml(durable=True)
+
+    # -- context manager --
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False
+
+    @property
+    def closed(self):
+        """Whether :meth:`close` has finished the file."""
+        return self._closed
+
+    @property
+    def message_count(self):
+        """Messages written so far."""
+        return sum(self._counts.values())
+
+    # -- topics --
+
+    def add_topic(
+        self,
+        name,
+        type_name,
+        qos_profiles=None,
+        *,
+        schema=None,
+        type_hash=None,
+        serialization_format='cdr',
+        metadata=None,
+    ):
+        """Add a topic (an MCAP channel, with its schema) and return its channel id.
+
+        Parameters
+        ----------
+        name : str
+            The topic name, e.g. ``'/roll/imu'``.
+        type_name : str
+            ``pkg/msg/Type``.
+        qos_profiles : sequence of dict or rclpy.qos.QoSProfile, or str, optional
+            The profiles the publishers offered (a YAML string is taken as serialized
+            already); default one :func:`msgs_util.qos.default_qos_profile`.
+        schema : SchemaDefinition, optional
+            The definition to store; default :func:`msgs_util.schema.message_definition`.
+        type_hash : str, optional
+            ``RIHS01_...``; default the installed type description's.
+        serialization_format : str, optional
+            The message encoding, ``'cdr'``.
+        metadata : dict of str, optional
+            More channel metadata.
+
+        Returns
+        -------
+        int
+            The channel id, usable in place of the name in :meth:`write`.
+
+        Raises
+        ------
+        ValueError
+            If the topic exists with another type.
+        """
+        type_name = normalize_type_name(type_name)
+        with self._operation():
+            if name in self._channel_ids:
+                channel_id = self._channel_ids[name]
+                if self._channel_types[channel_id] != type_name:
+                    raise ValueError(
+                        f'topic {name} was added with type {self._channel_types[channel_id]}, '
+                        f'not {type_name}'
+                    )
+                return channel_id
+            if schema is None:
+                schema = message_definition(type_name)
+            elif not isinstance(schema, SchemaDefinition):
+                schema = SchemaDefinition(*schema)
+            if type_hash is None:
+                type_hash = type_description_hash(type_name)
+            if qos_profiles is None:
+                qos_profiles = [default_qos_profile()]
+            if isinstance(qos_profiles, str):
+                qos_yaml, qos_list = qos_profiles, load_qos_profiles(qos_profiles)
+            else:
+                qos_list = load_qos_profiles(list(qos_profiles))
+                qos_yaml = dump_qos_profiles(qos_list)
+            channel_metadata = {'offered_qos_profiles': qos_yaml, 'topic_type_hash': type_hash}
+            channel_metadata.update(metadata or {})
+
+            # Close the chunk in progress, so that the records below land outside any chunk.
+            self._close_chunk()
+            builder = RecordBuilder()
+            key = (type_name, schema.encoding, schema.text)
+            schema_id = self._schema_ids.get(key)
+            if schema_id is None:
+                schema_id = len(self._schema_ids) + 1
+                Schema(
+                    id=schema_id,
+                    name=type_name,
+                    encoding=schema.encoding,
+                    data=schema.text.encode(),
+                ).write(builder)
+            channel_id = len(self._channel_ids) + 1
+            Channel(
+                id=channel_id,
+                topic=name,
+                message_encoding=serialization_format,
+                metadata=channel_metadata,
+                schema_id=schema_id,
+            ).write(builder)
+            self._stream.write(builder.end())
+            # Registered with the writer too, for its summary (it also repeats them in the
+            # next chunk, which the specification allows: identical records may repeat).
+            if key not in self._schema_ids:
+                registered = self._writer.register_schema(
+                    type_name, schema.encoding, schema.text.encode()
+                )
+                self._schema_ids[key] = schema_id
+            else:
+                registered = schema_id
+            registered = (
+                registered,
+                self._writer.register_channel(
+                    name, serialization_format, schema_id, channel_metadata
+                ),
+            )
+            if registered != (schema_id, channel_id):  # the writer numbers them the same way
+                raise RuntimeError(f'mcap numbered {registered}, expected {schema_id, channel_id}')
+            self._channel_ids[name] = channel_id
+            self._channel_types[channel_id] = type_name
+            self._counts[channel_id] = 0
+            self._topics.append(
+                {
+                    'channel_id': channel_id,
+                    'name': name,
+                    'type': type_name,
+                    'serialization_format': serialization_format,
+                    'qos_profiles': qos_list,
+                    'type_description_hash': type_hash,
+                }
+            )
+            self._sync()
+            self._write_metadata_yaml(durable=True)
+            return channel_id
+
+    # -- writing --
+
+    def write(self, topic, msg_or_bytes, log_time_ns, publish_time_ns=None, sequence=0):
+        """Write one message.
+
+        Parameters
+        ----------
+        topic : str or int
+            A topic added with :meth:`add_topic`, or its channel id.
+        msg_or_bytes : rclpy message or bytes-like
+            A message of the topic's type (serialized with
+            :func:`msgs_util.cdr.serialize_message`: rclpy's, cut to the exact length), or
+            its CDR bytes, stored as they are.
+        log_time_ns : int
+            Receive (recording) time, nanoseconds.
+        publish_time_ns : int, optional
+            Publish time, nanoseconds; default the log time.
+        sequence : int, optional
+            Publisher sequence number, 0 if unknown.
+
+        Raises
+        ------
+        KeyError
+            If the topic was not added.
+        TypeError
+            If a time is not an integer or the message is of another type.
+        ValueError
+            If the bag is closed.
+        """
+        log_time_ns = _ns(log_time_ns, 'log_time_ns')
+        if not 0 <= sequence < 2**32:
+            raise ValueError(f'sequence should be a uint32, got {sequence}')
+        publish_time_ns = (
+            log_time_ns if publish_time_ns is None else _ns(publish_time_ns, 'publish_time_ns')
+        )
+        with self._operation():
+            channel_id = self._channel_ids.get(topic) if isinstance(topic, str) else topic
+            if channel_id not in self._channel_types:
+                raise KeyError(f'no topic {topic!r} in this bag: add it with add_topic first')
+            if isinstance(msg_or_bytes, (bytes, bytearray, memoryview)):
+                data = bytes(msg_or_bytes)
+            else:
+                expected = self._channel_types[channel_id]
+                if msg_type_name(msg_or_bytes) != expected:
+                    raise TypeError(
+                        f'topic {topic} has type {expected}, got a {msg_type_name(msg_or_bytes)}'
+                    )
+                data = serialize_message(msg_or_bytes)
+            self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)
+            self._counts[channel_id] += 1
+            if self._start_ns is None:
+                self._start_ns = self._end_ns = log_time_ns
+            else:
+                self._start_ns = min(self._start_ns, log_time_ns)
+                self._end_ns = max(self._end_ns, log_time_ns)
+            self._chunk_bytes += 31 + len(data)  # the Message record
+            if self._chunk_min_ns is None:
+                self._chunk_min_ns = self._chunk_max_ns = log_time_ns
+            else:
+                self._chunk_min_ns = min(self._chunk_min_ns, log_time_ns)
+                self._chunk_max_ns = max(self._chunk_max_ns, log_time_ns)
+            if self._chunk_bytes >= self._chunk_size or (
+                self._chunk_duration_ns is not None
+                and self._chunk_max_ns - self._chunk_min_ns >= self._chunk_duration_ns
+            ):
+                self._close_chunk()
+                if time.monotonic_ns() - self._last_metadata_ns >= self._metadata_period_ns:
+                    self._write_metadata_yaml(durable=False)
+
+    def flush(self):
+        """Close the chunk in progress and make everything written so far durable.
+
+        Call it from a wall-clock timer when messages are rare, so that a crash loses no
+        more than the time since the last call.
+        """
+        with self._operation():
+            self._close_chunk()
+            self._write_metadata_yaml(durable=False)
+
+    # -- closing --
+
+    def close(self):
+        """Finish the MCAP file (last chunk, summary, footer) and write the final metadata.
+
+        Idempotent. From a signal handler that interrupted :meth:`write` (or
+        :meth:`add_topic`, :meth:`flush`) on the same thread, the close happens as soon as
+        that call returns or raises.
+        """
+        if self._closed:
+            return
+        if threading.get_ident() in self._active:
+            self._close_pending = True
+            return
+        with self._lock:
+            self._finish()
+
+    def _finish(self):
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.flush()
+            metadata = self._metadata()
+            self._writer.add_metadata(
+                'rosbag2', {'serialized_metadata': _dump_yaml(metadata).rstrip('\n')}
+            )
+            self._writer.finish()
+            self._sync()
+        finally:
+            self._stream.close()
+            self._write_metadata_yaml(durable=True)
+
+    # -- internals --
+
+    def _operation(self):
+        return _Operation(self)
+
+    def _close_chunk(self):
+        if self._chunk_min_ns is None:
+            return
+        self._writer.flush()  # finishes the chunk in progress: records, message indexes
+        self._chunk_bytes = 0
+        self._chunk_min_ns = self._chunk_max_ns = None
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+
+    def _sync(self):
+        self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+
+    def _metadata(self):
+        return _bag_metadata(
+            self.file_name,
+            self._topics,
+            self._counts,
+            self._start_ns,
+            self._end_ns,
+            self._custom_data,
+            self._ros_distro,
+        )
+
+    def _write_metadata_yaml(self, durable):
+        text = _dump_yaml({'rosbag2_bagfile_information': self._metadata()})
+        tmp = self.path / 'metadata.yaml.tmp'
+        with open(tmp, 'w', encoding='utf-8') as out:
+            out.write(text)
+            if durable and self._fsync:
+                out.flush()
+                os.fsync(out.fileno())
+        os.replace(tmp, self.path / 'metadata.yaml')
+        self._last_metadata_ns = time.monotonic_ns()
+
+
+class _Operation:
+    """Hold the writer's lock for one call, and finish a close requested meanwhile."""
+
+    __slots__ = ('bag', 'ident')
+
+    def __init__(self, bag):
+        self.bag = bag
+
+    def __enter__(self):
+        bag = self.bag
+        self.ident = threading.get_ident()
+        bag._active.add(self.ident)
+        try:
+            bag._lock.acquire()
+        except BaseException:
+            bag._active.discard(self.ident)
+            raise
+        if bag._closed:
+            bag._lock.release()
+            bag._active.discard(self.ident)
+            raise ValueError(f'bag {bag.path} is closed')
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        bag = self.bag
+        try:
+            if bag._close_pending:
+                bag._finish()
+        finally:
+            bag._lock.release()
+            bag._active.discard(self.ident)
+        return False
+
+
+# --- reading -----------------------------------------------------------------------------
+
+
+def _bag_files(path):
+    """Return (bag directory or None, list of MCAP paths, metadata mapping or None)."""
+    path = Path(path)
+    if path.is_dir():
+        metadata = read_metadata_yaml(path)
+        if metadata is not None and metadata.get('relative_file_paths'):
+            files = [path / Path(p).name for p in metadata['relative_file_paths']]
+            missing = [str(f) for f in files if not f.is_file()]
+            if missing:
+                raise FileNotFoundError(f'bag {path} lacks the files {missing}')
+        else:
+            files = sorted(path.glob('*.mcap'))
+        if not files:
+            raise FileNotFoundError(f'no .mcap file in bag directory {path}')
+        return path, files, metadata
+    if not path.is_file():
+        raise FileNotFoundError(f'no bag at {path}')
+    try:
+        metadata = read_metadata_yaml(path.parent)  # only for the ROS distribution
+    except BagCorruptError:
+        metadata = None
+    return None, [path], metadata
+
+
+def _corrupt(path, problem, bag_path=None):
+    """Build the BagCorruptError for ``path``, counting what a recovery would get back."""
+    target = bag_path if bag_path is not None else path
+    try:
+        with open(path, 'rb') as stream:
+            with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
+                scan = _records.scan_file(data)
+        chunks, messages, problems = len(scan.intact_chunks), scan.intact_messages, scan.problems
+    except (OSError, ValueError):  # an empty file cannot be mapped
+        chunks, messages, problems = 0, 0, ['the file is empty']
+    text = f'{path} is corrupted: {problem}.'
+    if problems:
+        shown = '; '.join(problems[:3]) + (
+            f'; and {len(problems) - 3} more' if len(problems) > 3 else ''
+        )
+        text += f' A scan of its records found: {shown}.'
+    if messages:
+        total = len(scan.chunks)
+        text += (
+            f' {chunks} of its {total} chunks are intact, holding {messages} messages: '
+            f'recover them with\n    {recover_command(target)}'
+        )
+    else:
+        text += ' No message in it is intact: nothing can be recovered.'
+    return BagCorruptError(
+        text, path=str(target), intact_chunks=chunks, intact_messages=messages, problems=problems
+    )
+
+
+class _McapFile:
+    """One finished MCAP file, open for reading.
+
+    A file with a summary and chunk indexes (what BagWriter and rosbag2 write) is read
+    chunk by chunk through them. A valid file without them (no summary, or messages
+    outside chunks, as rosbag2's ``fastwrite`` preset writes) is read once, linearly, into
+    ``loose``.
+    """
+
+    def __init__(self, path, bag_path):
+        self.path = Path(path)
+        self.bag_path = bag_path
+        self.stream = open(self.path, 'rb')
+        self.loose = None  # messages of an unindexed file, sorted by log time
+        try:
+            self.size = os.fstat(self.stream.fileno()).st_size
+            try:
+                if self.stream.read(len(_records.MAGIC)) != _records.MAGIC:
+                    raise _records.RecordError('it does not start with the MCAP magic')
+                footer = _records.read_footer(self.stream, self.size)
+                summary = _records.read_summary(self.stream, self.size, footer)
+            except _records.RecordError as error:
+                raise self.corrupt(str(error)) from None
+            if (
+                summary is None
+                or summary.statistics is None
+                or (summary.statistics.message_count and not summary.chunk_indexes)
+            ):
+                summary = self._scan()
+            missing = {c.schema_id for c in summary.channels.values()} - set(summary.schemas)
+            if missing - {0}:
+                raise self.corrupt(f'it lacks the schemas {sorted(missing - {0})}')
+        except BaseException:
+            self.stream.close()
+            raise
+        self.schemas = summary.schemas
+        self.channels = summary.channels
+        self.statistics = summary.statistics
+        self.chunk_indexes = sorted(
+            summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset)
+        )
+        self.metadata_indexes = summary.metadata_indexes
+
+    def _scan(self):
+        """Read an unindexed file linearly; return a Summary built from its records."""
+        loose = []
+
+        def on_chunk(scan, report, messages):
+            loose.extend(messages)
+
+        with mmap.mmap(self.stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            scan = _records.scan_file(data, on_chunk, lambda scan, m: loose.append(m))
+        if scan.problems:
+            raise self.corrupt('; '.join(scan.problems))
+        loose.sort(key=_LOG_TIME)
+        self.loose = loose
+        self.scanned_metadata = scan.metadata
+        counts = {}
+        for message in loose:
+            counts[message[0]] = counts.get(message[0], 0) + 1
+        statistics = Statistics(
+            attachment_count=0,
+            channel_count=len(scan.channels),
+            channel_message_counts=counts,
+            chunk_count=len(scan.chunks),
+            message_count=len(loose),
+            message_end_time=loose[-1][2] if loose else 0,
+            message_start_time=loose[0][2] if loose else 0,
+            metadata_count=len(scan.metadata),
+            schema_count=len(scan.schemas),
+        )
+        return _records.Summary(scan.schemas, scan.channels, statistics, [], [])
+
+    def corrupt(self, problem):
+        return _corrupt(self.path, problem, self.bag_path)
+
+    def read_chunk(self, index):
+        try:
+            _, data = _records.read_chunk_at(
+                self.stream, index.chunk_start_offset, index.chunk_length
+            )
+            messages, _, _ = _records.chunk_records(data)
+        except _records.RecordError as error:
+            raise self.corrupt(f'the chunk at byte {index.chunk_start_offset}: {error}') from None
+        return messages
+
+    def metadata_records(self):
+        if self.loose is not None:
+            return list(self.scanned_metadata)
+        out = []
+        for index in self.metadata_indexes:
+            self.stream.seek(index.offset)
+            record = self.stream.read(index.length)
+            try:
+                out.append(_records.parse_record(Metadata, record[9:]))
+            except _records.RecordError:
+                continue
+        return out
+
+    def close(self):
+        self.stream.close()
+
+
+def _keyed(k, stream):
+    """Key the message tuples of file k for heapq.merge: (log time, file index, message)."""
+    for message in stream:
+        yield message[2], k, message
+
+
+class BagReader:
+    """Read a rosbag2 MCAP bag: a bag directory or a single ``.mcap`` file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A bag directory (its ``metadata.yaml`` lists the files; without one, every
+        ``*.mcap`` in it is read in name order) or an ``.mcap`` file.
+
+    Raises
+    ------
+    BagCorruptError
+        If a file is truncated, unfinished or corrupted (also raised while reading, when a
+        chunk turns out not to decompress or check); the message says what
+        :func:`msgs_util.recover_bag` can get back.
+    FileNotFoundError
+        If there is no bag there.
+
+    Examples
+    --------
+    >>> with BagReader(tmp / 'bag') as bag:  # doctest: +SKIP
+    ...     for m in bag.messages(['/roll/imu']):
+    ...         print(m.log_time_ns, m.data.angular_velocity.x)
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        bag_dir, files, self.metadata = _bag_files(self.path)
+        self._bag_path = bag_dir if bag_dir is not None else self.path
+        self._files = []
+        try:
+            for file in files:
+                self._files.append(_McapFile(file, self._bag_path))
+        except BaseException:
+            self.close()
+            raise
+        self._classes = {}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False
+
+    def close(self):
+        """Close the files."""
+        for file in self._files:
+            file.close()
+
+    @property
+    def files(self):
+        """The MCAP files, in reading order."""
+        return [f.path for f in self._files]
+
+    @property
+    def message_count(self):
+        """Messages in the bag, from the files' statistics."""
+        return sum(f.statistics.message_count for f in self._files)
+
+    @property
+    def start_ns(self):
+        """Log time of the first message, ns (0 for an empty bag)."""
+        times = [
+            f.statistics.message_start_time for f in self._files if f.statistics.message_count
+        ]
+        return min(times) if times else 0
+
+    @property
+    def end_ns(self):
+        """Log time of the last message, ns (0 for an empty bag)."""
+        times = [f.statistics.message_end_time for f in self._files if f.statistics.message_count]
+        return max(times) if times else 0
+
+    def topics(self):
+        """Return the topics of the bag, in order of first appearance.
+
+        Returns
+        -------
+        list of TopicInfo
+            Name, type, message count, serialization format, offered QoS profiles (list of
+            dicts) and type hash.
+        """
+        found = {}
+        for file in self._files:
+            counts = file.statistics.channel_message_counts
+            for channel_id, channel in sorted(file.channels.items()):
+                schema = file.schemas.get(channel.schema_id)
+                count = counts.get(channel_id, 0)
+                if channel.topic in found:
+                    found[channel.topic] = found[channel.topic]._replace(
+                        count=found[channel.topic].count + count
+                    )
+                    continue
+                found[channel.topic] = TopicInfo(
+                    channel.topic,
+                    schema.name if schema is not None else '',
+                    count,
+                    channel.message_encoding,
+                    load_qos_profiles(channel.metadata.get('offered_qos_profiles')),
+                    channel.metadata.get('topic_type_hash', ''),
+                )
+        return list(found.values())
+
+    def schema(self, topic):
+        """Return the SchemaDefinition stored for a topic."""
+        for file in self._files:
+            for channel in file.channels.values():
+                if channel.topic == topic:
+                    schema = file.schemas[channel.schema_id]
+                    return SchemaDefinition(schema.name, schema.encoding, schema.data.decode())
+        raise KeyError(f'no topic {topic!r} in {self.path}')
+
+    def _chunk_groups(self, file, channel_ids, start_ns, end_ns):
+        """Yield lists of chunk indexes whose time ranges overlap, in time order."""
+        group = []
+        group_end = None
+        for index in file.chunk_indexes:
+            if start_ns is not None and index.message_end_time < start_ns:
+                continue
+            if end_ns is not None and index.message_start_time >= end_ns:
+                continue
+            if (
+                channel_ids is not None
+                and index.message_index_offsets
+                and not channel_ids.intersection(index.message_index_offsets)
+            ):
+                continue
+            if group and index.message_start_time > group_end:
+                yield group
+                group = []
+            group.append(index)
+            group_end = (
+                index.message_end_time
+                if len(group) == 1
+                else max(group_end, index.message_end_time)
+            )
+        if group:
+            yield group
+
+    def _file_messages(self, file, channel_ids, start_ns, end_ns):
+        """Yield the message tuples of one file, in log-time order."""
+        if file.loose is not None:
+            groups = [None]
+        else:
+            groups = self._chunk_groups(file, channel_ids, start_ns, end_ns)
+        for group in groups:
+            if group is None:
+                messages = file.loose
+            else:
+                messages = []
+                for index in group:
+                    messages.extend(file.read_chunk(index))
+                messages.sort(key=_LOG_TIME)
+            if channel_ids is not None or start_ns is not None or end_ns is not None:
+                lo = 0 if start_ns is None else start_ns
+                hi = 2**64 if end_ns is None else end_ns
+                messages = [
+                    m
+                    for m in messages
+                    if lo <= m[2] < hi and (channel_ids is None or m[0] in channel_ids)
+                ]
+            yield from messages
+
+    def _merged(self, topics, start_ns, end_ns):
+        """Yield ``(file index, message tuple)`` of every file, merged in log-time order."""
+        wanted = None if topics is None else ({topics} if isinstance(topics, str) else set(topics))
+        streams = []
+        for k, file in enumerate(self._files):
+            channel_ids = None
+            if wanted is not None:
+                channel_ids = {i for i, c in file.channels.items() if c.topic in wanted}
+                if not channel_ids:
+                    continue
+            streams.append((k, self._file_messages(file, channel_ids, start_ns, end_ns)))
+        if len(streams) == 1:  # the usual case: no merge
+            k, stream = streams[0]
+            for message in stream:
+                yield k, message
+            return
+        keyed = [_keyed(k, stream) for k, stream in streams]
+        for _, k, message in heapq.merge(*keyed):
+            yield k, message
+
+    def _channel_info(self, k, channel_id, raw):
+        """Return (topic, type name, message class or None) of a channel of file k."""
+        file = self._files[k]
+        channel = file.channels[channel_id]
+        schema = file.schemas.get(channel.schema_id)
+        type_name = schema.name if schema is not None else ''
+        return channel.topic, type_name, None if raw else self._message_class(type_name)
+
+    def messages(self, topics=None, start_ns=None, end_ns=None, raw=False):
+        """Yield the messages of the bag in log-time order.
+
+        Parameters
+        ----------
+        topics : str or iterable of str, optional
+            Only these topics; default all.
+        start_ns, end_ns : int, optional
+            Only messages with ``start_ns <= log_time_ns < end_ns``.
+        raw : bool, optional
+            Yield the CDR bytes instead of deserialized messages.
+
+        Yields
+        ------
+        BagMessage
+            ``(topic, type_name, log_time_ns, publish_time_ns, data)``; ``data`` is the
+            rclpy message (its class looked up once per channel) or, if raw, bytes.
+
+        Raises
+        ------
+        BagCorruptError
+            When a chunk does not decompress or its CRC fails.
+        SchemaNotFoundError
+            When a message of a type that is not installed is to be deserialized.
+        """
+        start_ns = None if start_ns is None else _ns(start_ns, 'start_ns')
+        end_ns = None if end_ns is None else _ns(end_ns, 'end_ns')
+        if not raw:
+            from rclpy.serialization import deserialize_message
+        info = {}  # (file index, channel id) -> (topic, type name, message class)
+        for k, (channel_id, _, log_time, publish_time, data) in self._merged(
+            topics, start_ns, end_ns
+        ):
+            key = (k, channel_id)
+            meta = info.get(key)
+            if meta is None:
+                meta = info[key] = self._channel_info(k, channel_id, raw)
+            topic, type_name, cls = meta
+            yield BagMessage(
+                topic,
+                type_name,
+                log_time,
+                publish_time,
+                data if raw else deserialize_message(data, cls),
+            )
+
+    def read_raw(self, topics=None):
+        """Yield ``RawMessage(topic, log_time_ns, data)`` in log-time order, with CDR bytes.
+
+        The fast path for bulk decoding (e.g. :func:`msgs_util.convert.decode_imu_batch`):
+        no deserialization, no per-message lookups beyond the topic name.
+        """
+        names = [{i: c.topic for i, c in file.channels.items()} for file in self._files]
+        for k, (channel_id, _, log_time, _, data) in self._merged(topics, None, None):
+            yield RawMessage(names[k][channel_id], log_time, data)
+
+    def verify(self):
+        """Decompress and CRC-check every chunk; raise BagCorruptError on the first bad one.
+
+        Returns
+        -------
+        int
+            The number of messages in the chunks.
+        """
+        count = 0
+        for file in self._files:
+            if file.loose is not None:
+                count += len(file.loose)  # checked when the file was opened
+            for index in file.chunk_indexes:
+                count += len(file.read_chunk(index))
+        return count
+
+    def _message_class(self, type_name):
+        cls = self._classes.get(type_name)
+        if cls is None:
+            cls = self._classes[type_name] = message_class(type_name)
+        return cls
+
+    def ros_distro(self):
+        """Return the ROS distribution that recorded the bag, or ``'unknown'``."""
+        if self.metadata and self.metadata.get('ros_distro'):
+            return self.metadata['ros_distro']
+        for file in self._files:
+            for record in file.metadata_records():
+                if record.name != 'rosbag2':
+                    continue
+                if 'ROS_DISTRO' in record.metadata:
+                    return record.metadata['ROS_DISTRO']
+                try:
+                    serialized = yaml.safe_load(record.metadata.get('serialized_metadata', ''))
+                except yaml.YAMLError:
+                    continue
+                if isinstance(serialized, dict) and serialized.get('ros_distro'):
+                    return serialized['ros_distro']
+        return 'unknown'
+
+
+# --- info ------------------------------------------------------------------------------
+
+
+def bag_info(path):
+    """Summarize a bag as ``ros2 bag info`` does.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A bag directory or an ``.mcap`` file.
+
+    Returns
+    -------
+    dict
+        ``path``, ``files`` (names), ``bag_size`` (bytes), ``storage_identifier``,
+        ``ros_distro``, ``start_ns``, ``end_ns``, ``duration_ns``, ``message_count`` and
+        ``topics``: a list of dicts with ``name``, ``type``, ``count``,
+        ``serialization_format``, sorted by name.
+
+    Raises
+    ------
+    BagCorruptError
+        If a file is truncated or corrupted.
+    """
+    with BagReader(path) as bag:
+        start, end = bag.start_ns, bag.end_ns
+        return {
+            'path': str(path),
+            'files': [f.name for f in bag.files],
+            'bag_size': sum(f.stat().st_size for f in bag.files),
+            'storage_identifier': 'mcap',
+            'ros_distro': bag.ros_distro(),
+            'start_ns': start,
+            'end_ns': end,
+            'duration_ns': end - start,
+            'message_count': bag.message_count,
+            'topics': sorted(
+                (
+                    {
+                        'name': t.name,
+                        'type': t.type,
+                        'count': t.count,
+                        'serialization_format': t.serialization_format,
+                    }
+                    for t in bag.topics()
+                ),
+                key=lambda t: t['name'],
+            ),
+        }
+
+
+def _format_size(size):
+    units = ('B', 'KiB', 'MiB', 'GiB', 'TiB')
+    value = float(size)
+    index = 0
+    while value >= 1024 and index < len(units) - 1:
+        value /= 1024
+        index += 1
+    return f'{value:.0f} {units[index]}' if index == 0 else f'{value:.1f} {units[index]}'
+
+
+def _format_time(ns, with_date):
+    sec, frac = divmod(ns, _NS)
+    seconds = f'{sec}.{frac:09d}'
+    if not with_date:
+        return seconds
+    local = datetime.datetime.fromtimestamp(sec).astimezone()
+    date = f'{local:%b} {local.day:2d} {local:%Y}'
+    return f'{date} {local:%H:%M:%S}.{frac:09d} ({seconds})'
+
+
+def format_info(info):
+    """Format :func:`bag_info`'s dict as ``ros2 bag info`` (rosbag2 Jazzy) prints it.
+
+    Times are shown in the local time zone, as ``ros2 bag info`` does.
+    """
+    pad = ' ' * 19
+    files = info['files'] or ['']
+    topics = info['topics']
+    lines = [
+        '',
+        'Files:             ' + f'\n{pad}'.join(files),
+        f'Bag size:          {_format_size(info["bag_size"])}',
+        f'Storage id:        {info["storage_identifier"]}',
+        f'ROS Distro:        {info["ros_distro"] or "unknown"}',
+        f'Duration:          {_format_time(info["duration_ns"], False)}s',
+        f'Start:             {_format_time(info["start_ns"], True)}',
+        f'End:               {_format_time(info["end_ns"], True)}',
+        f'Messages:          {info["message_count"]}',
+        'Topic information: '
+        + f'\n{pad}'.join(
+            f'Topic: {t["name"]} | Type: {t["type"]} | Count: {t["count"]} | '
+            f'Serialization Format: {t["serialization_format"]}'
+            for t in topics
+        ),
+        'Service:           0',
+        'Service information: ',
+    ]
+    return '\n'.join(lines)
