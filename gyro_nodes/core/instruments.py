@@ -94,11 +94,28 @@ class Instrument:
 
     def _check_stability(self, poles):
         if poles.size and np.max(poles.real) >= 0:
-            worst = float(np.max(poles.real))
-            name = self._stability_param()
+            worst = float(np.max(poles.real)) + 0.0       # no '-0' in the message
+            name = self._blame()
             raise UnstableInstrumentError(
                 name, self.params[name],
                 f'makes {self.name} unstable (a pole has real part {worst:.3g} >= 0)')
+
+    def _blame(self):
+        """The given parameter whose return to its default alone restores stability.
+
+        Falls back on the model's usual stability parameter when no single given value is
+        to blame (the defaults are the stable paper examples).
+        """
+        for name in reversed(list(self.given)):
+            rest = {k: v for k, v in self.given.items() if k != name}
+            try:
+                type(self)(rest)
+            except UnstableInstrumentError:
+                continue
+            except ParameterError:
+                continue
+            return name
+        return self._stability_param()
 
     # -- hooks ------------------------------------------------------------------
     def _resolve(self, given):

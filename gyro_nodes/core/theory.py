@@ -23,8 +23,41 @@ __all__ = ['AugmentedSystem', 'ChannelStats', 'stationary_stats', 'harmonic_resp
            'estimate_floor', 'lyapunov', 'stratonovich_product_mean']
 
 
+_VELTKAMP = 134217729.0     # 2**27 + 1
+
+
+def _split(x):
+    t = _VELTKAMP * x
+    hi = t - (t - x)
+    return hi, x - hi
+
+
+def _exact_residual(A, P, Q):
+    """``A P + P A' + Q`` correctly rounded (error-free products, ``math.fsum`` sums)."""
+    terms = []
+    for L, R in ((A, P), (P, A.T)):
+        prod = L[:, :, None] * R[None, :, :]                       # (i, k, j)
+        lh, ll = _split(L[:, :, None])
+        rh, rl = _split(R[None, :, :])
+        err = ((lh * rh - prod) + lh * rl + ll * rh) + ll * rl    # prod + err = L_ik R_kj
+        terms += [prod, err]
+    stack = np.concatenate(terms, axis=1)                          # (i, 4n, j)
+    n = A.shape[0]
+    return np.array([[math.fsum([*stack[i, :, j], Q[i, j]]) for j in range(n)]
+                     for i in range(n)])
+
+
 def lyapunov(A, Q):
     """Solve ``A P + P A' + Q = 0`` and check the residual.
+
+    Notes
+    -----
+    The Bartels-Stewart solution is refined (up to twice, while the residual decreases)
+    with the residual computed exactly (``D = lyap(A, -R)``, ``P += D``). The outputs of the
+    augmented system are often small differences of large state components (an instrument
+    tracking the roll); without the refinement their variances lose up to 1e-6 relative,
+    with it they agree with the closed forms to about 1e-11 unless the output's
+    cancellation ratio ``|c| |P| |c|' / (c P c')`` exceeds about 1e6.
 
     Raises
     ------
@@ -37,6 +70,14 @@ def lyapunov(A, Q):
                              'the augmented system is not asymptotically stable')
     P = solve_continuous_lyapunov(A, -Q)
     P = 0.5 * (P + P.T)
+    R = _exact_residual(A, P, Q)
+    for _ in range(2):
+        D = solve_continuous_lyapunov(A, -0.5 * (R + R.T))
+        P_next = P + 0.5 * (D + D.T)
+        R_next = _exact_residual(A, P_next, Q)
+        if not np.linalg.norm(R_next, 1) < np.linalg.norm(R, 1):
+            break               # a stiff A: the correction is no better than the solution
+        P, R = P_next, R_next
     res = A @ P + P @ A.T + Q
     scale = np.linalg.norm(A, 1) * np.linalg.norm(P, 1) + np.linalg.norm(Q, 1)
     if scale > 0 and np.linalg.norm(res, 1) > 1e-8 * scale:

@@ -1,0 +1,40 @@
+"""``gyro-errors bag info|recover``: look into a bag and rebuild a broken one.
+
+Thin argument handling over :mod:`msgs_util` (the MCAP layer). A corrupted or truncated
+bag is reported in one paragraph that says what is recoverable, never with a traceback.
+"""
+
+import sys
+
+__all__ = ['configure', 'run']
+
+
+def configure(p):
+    sub = p.add_subparsers(dest='bag_command', metavar='BAG_COMMAND', required=True)
+    info = sub.add_parser('info', help='topics, types, counts and time range of a bag',
+                          description='topics, types, counts and time range of a bag, as '
+                          '`ros2 bag info` shows them')
+    info.add_argument('bag', metavar='BAG', help='bag directory or .mcap file')
+    rec = sub.add_parser('recover', help='write a complete, indexed bag of what is intact',
+                         description='read a bag left broken by a crash or corruption and '
+                         'write a complete, indexed bag of every intact message')
+    rec.add_argument('broken', metavar='BROKEN', help='broken bag directory or .mcap file')
+    rec.add_argument('--out', required=True, metavar='FIXED', help='output bag directory')
+
+
+def run(args):
+    from msgs_util import BagCorruptError, bag_info, format_info, recover_bag
+
+    try:
+        if args.bag_command == 'info':
+            print(format_info(bag_info(args.bag)))
+            return 0
+        report = recover_bag(args.broken, args.out)
+        print(report.format())
+        return 0
+    except BagCorruptError as exc:
+        print(f'gyro-errors: {exc}', file=sys.stderr)
+        return 3
+    except (FileNotFoundError, NotADirectoryError, FileExistsError, PermissionError) as exc:
+        print(f'gyro-errors: {exc}', file=sys.stderr)
+        return 2

@@ -1,0 +1,793 @@
+"""``gyro-errors``: theory, simulation, design and paper reproduction from the command line.
+
+Subcommands are registered in :data:`SUBCOMMANDS`, one :class:`Subcommand` per row: a name,
+a help line, a function adding its arguments to its parser, and the function that runs it
+(a callable, or a ``'module:function'`` string imported only when the subcommand runs, so
+that a subcommand needing rclpy costs nothing to the others). Adding one::
+
+    SUBCOMMANDS.append(Subcommand('demo', 'run the nodes on a simulated ship',
+                                  _configure_demo, 'gyro_nodes.demo:run'))
+
+``run(args)`` returns the exit code. A refusal (:class:`~gyro_nodes.core.errors.ParameterError`,
+:class:`~gyro_nodes.core.errors.InfiniteVarianceError`) exits with 2 and one line on stderr
+that names the parameter and says why; a numerical failure exits with 1, also on one line.
+
+Parameters use the names of MODELS.md section 4 on the command line (``--roll KEY=VALUE``,
+``--param KEY=VALUE``) and in the JSON output. Under regular (harmonic) roll the
+``mean``, ``variance`` and ``std`` of a channel are time averages over one period of its
+steady state, beside its ``amplitude`` and ``phase_rad`` at the roll frequency.
+
+This module imports no rclpy.
+"""
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from dataclasses import dataclass
+from decimal import Decimal
+from typing import Callable, Union
+
+import numpy as np
+
+from .core.errors import InfiniteVarianceError, ParameterError
+
+__all__ = ['main', 'build_parser', 'Subcommand', 'SUBCOMMANDS', 'reproduce_rows']
+
+PROG = 'gyro-errors'
+ARCMIN = 180.0 * 60.0 / math.pi
+ARCSEC = 180.0 * 3600.0 / math.pi
+
+
+@dataclass(frozen=True)
+class Subcommand:
+    """One row of the subcommand table.
+
+    Attributes
+    ----------
+    name, help : str
+    configure : callable
+        ``configure(parser)`` adds the subcommand's arguments.
+    run : callable or str
+        ``run(args) -> int``; or ``'module:function'``, imported when the subcommand runs.
+    """
+
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Union[Callable[[argparse.Namespace], int], str]
+
+    def resolve(self):
+        if callable(self.run):
+            return self.run
+        module, _, func = self.run.partition(':')
+        return getattr(importlib.import_module(module), func)
+
+
+# ----------------------------------------------------------------------------------
+# argument helpers
+# ----------------------------------------------------------------------------------
+def _add_model_arguments(p, roll=True):
+    p.add_argument('model', metavar='MODEL',
+                   help='gyrotachometer, gyrostabilizer, gyropendulum or gyrocompass')
+    if roll:
+        p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE',
+                       help='roll parameter: form=angle|rate|harmonic, variance, mu, lam or '
+                       'nu, amplitude, omega, phase (default: the paper roll of the model)')
+    p.add_argument('--param', action='append', default=[], metavar='KEY=VALUE',
+                   help='instrument parameter (default: the paper example)')
+    p.add_argument('--json', action='store_true', help='one JSON object on stdout')
+
+
+def _key_values(items, option, strings=()):
+    """``['k=v', ...]`` -> dict; values are floats except the keys in ``strings``."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition('=')
+        key, value = key.strip(), value.strip()
+        if not sep or not key:
+            raise ParameterError(option, item, 'expected KEY=VALUE')
+        if key in out:
+            raise ParameterError(key, value, f'given twice in {option}')
+        if key in strings:
+            out[key] = value
+            continue
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ParameterError(key, value, 'must be a number') from None
+    return out
+
+
+def _model_and_roll(args):
+    """Instrument and roll from ``args.model``, ``args.param`` and ``args.roll``."""
+    from .core import RollProcess, default_roll_for, make_instrument
+
+    inst = make_instrument(args.model, _key_values(args.param, '--param'))
+    given = _key_values(getattr(args, 'roll', []), '--roll', strings=('form',))
+    default = default_roll_for(inst)
+    if 'form' not in given:
+        given['form'] = default.form
+    roll = RollProcess.from_params(given)
+    return inst, roll
+
+
+def _positive(name, value):
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ParameterError(name, value, 'must be a finite number > 0')
+    return value
+
+
+# ----------------------------------------------------------------------------------
+# output helpers
+# ----------------------------------------------------------------------------------
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        obj = float(obj)
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    return obj
+
+
+def _fmt(x):
+    if x is None:
+        return '-'
+    if isinstance(x, (bool, np.bool_)):
+        return 'yes' if x else 'NO'
+    if isinstance(x, (int, np.integer)):
+        return str(int(x))
+    if isinstance(x, (float, np.floating)):
+        return f'{float(x):.6g}'
+    if isinstance(x, (list, tuple)):
+        return '[' + ', '.join(_fmt(v) for v in x) + ']'
+    return str(x)
+
+
+def _table(headers, rows):
+    """Aligned text table; numbers right-aligned, text left-aligned."""
+    cells = [[_fmt(c) for c in r] for r in rows]
+    width = [max([len(h)] + [len(r[i]) for r in cells]) for i, h in enumerate(headers)]
+    numeric = [all(isinstance(r[i], (int, float, np.floating, type(None), list))
+                   and not isinstance(r[i], bool) for r in rows) for i in range(len(headers))]
+
+    def line(items):
+        parts = [s.rjust(w) if num else s.ljust(w)
+                 for s, w, num in zip(items, width, numeric, strict=True)]
+        return '  '.join(parts).rstrip()
+
+    out = [line(headers), line(['-' * w for w in width])]
+    out += [line(r) for r in cells]
+    return '\n'.join(out)
+
+
+def _kv(d):
+    return ' '.join(f'{k}={_fmt(v)}' for k, v in d.items())
+
+
+def _emit(args, doc, render):
+    if args.json:
+        print(json.dumps(_jsonable(doc), allow_nan=False))
+    else:
+        print(render(doc))
+    return 0
+
+
+def _header(doc):
+    lines = [f'model   {doc["model"]}', f'roll    {_kv(doc["roll"])}',
+             f'params  {_kv(doc["params"])}']
+    return '\n'.join(lines)
+
+
+def _render_derived(doc):
+    d = doc.get('derived') or {}
+    return f'\nderived {_kv(d)}' if d else ''
+
+
+# ----------------------------------------------------------------------------------
+# theory
+# ----------------------------------------------------------------------------------
+def _derived(roll, inst):
+    """Model quantities beside the outputs (closed forms, Rivkin's harmonic factors)."""
+    from .core import closed_forms as cf
+
+    d = {}
+    p = inst.params
+    if inst.name == 'gyrocompass' and roll.form == 'angle':
+        d['I4'] = cf.compass_I4(roll.mu, roll.nu, p['n'], p['zeta'])
+        d['a'] = cf.compass_a(roll.mu, roll.nu, roll.variance, p['k'], p['lat_deg'], p['r'],
+                              p['g'], p['U'])
+        d['x_star'] = d['a'] * d['I4'] * math.sin(2.0 * math.radians(p['psi_deg']))
+    if inst.name == 'gyrotachometer' and roll.form == 'harmonic':
+        f = inst.harmonic_factors(roll.omega, roll.amplitude * roll.omega)
+        d.update(gamma=f['gamma'], e_a_percent=f['e_a_percent'], e0=f['e0'],
+                 phi_rad=f['phi_rad'])
+    return d
+
+
+def theory_document(roll, inst):
+    """The JSON document of ``theory`` (also the theory half of ``simulate``)."""
+    from .core import harmonic_response, stationary_stats
+
+    doc = {'model': inst.name, 'roll': roll.as_dict(), 'params': inst.as_dict(),
+           'outputs': {}}
+    if roll.is_random:
+        st = stationary_stats(roll, inst)
+        for ch in inst.channels:
+            doc['outputs'][ch] = dict(st[ch])
+        if '_covariance' in st:
+            doc['covariance'] = st['_covariance']
+        derived = dict(st.get('_derived', {}))
+    else:
+        hr = harmonic_response(roll, inst)
+        for ch in inst.channels:
+            h = hr[ch]
+            a2 = h.get('amplitude_2w', 0.0)
+            var = 0.5 * h['amplitude'] ** 2 + 0.5 * a2**2
+            out = {'mean': h['mean'], 'variance': var, 'std': math.sqrt(var),
+                   'amplitude': h['amplitude'], 'phase_rad': h['phase_rad']}
+            if 'amplitude_2w' in h:
+                out['amplitude_2w'] = a2
+            doc['outputs'][ch] = out
+        derived = dict(hr.get('_derived', {}))
+    derived.update(_derived(roll, inst))
+    doc['derived'] = derived
+    return doc
+
+
+def _configure_theory(p):
+    _add_model_arguments(p)
+
+
+def _render_theory(doc):
+    rows, notes = [], []
+    harmonic = doc['roll']['form'] == 'harmonic'
+    for ch, o in doc['outputs'].items():
+        row = [ch, o['mean'], o['variance'], o['std']]
+        if harmonic:
+            row += [o['amplitude'], o['phase_rad']]
+        rows.append(row)
+        if o.get('reason'):
+            notes.append(f'{ch}: {o["reason"]}')
+    headers = ['channel', 'mean', 'variance', 'std']
+    if harmonic:
+        headers += ['amplitude', 'phase_rad']
+    text = _header(doc) + '\n\n' + _table(headers, rows)
+    if notes:
+        text += '\n' + '\n'.join(notes)
+    return text + _render_derived(doc)
+
+
+def run_theory(args):
+    inst, roll = _model_and_roll(args)
+    return _emit(args, theory_document(roll, inst), _render_theory)
+
+
+# ----------------------------------------------------------------------------------
+# simulate
+# ----------------------------------------------------------------------------------
+#: Batches are this many correlation times long (stats.batch_length_from_floor).
+BATCH_FACTOR = 20.0
+
+
+def _batch_seconds(roll, inst, channel):
+    """Batch length of the confidence intervals of one channel, s.
+
+    ``BATCH_FACTOR x max(tau_sq_s, |tau_int_s|)`` of
+    :func:`~gyro_nodes.core.theory.estimate_floor` (through
+    :func:`~gyro_nodes.core.stats.batch_length_from_floor`):
+    ``tau_sq_s = Int K^2 / K(0)^2`` is the correlation time of the variance
+    estimate, ``tau_int_s`` that of the mean. Those are the times of the channel's linear
+    (Gaussian) part; the gyrocompass deviation also carries the response to the product
+    forcing ``theta'' gamma``, which the slow compass poles filter: for a channel that the
+    product reaches, the slowest instrument time constant ``1 / min |Re p|`` is a
+    correlation time too.
+    """
+    from .core import estimate_floor
+    from .core.stats import batch_length_from_floor
+
+    floor = estimate_floor(roll, inst, channel, 1.0)
+    batch = batch_length_from_floor(floor, BATCH_FACTOR) or 0.0
+    pf = inst.product_forcing()
+    if pf is not None and channel != pf[1]:
+        batch = max(batch, BATCH_FACTOR * _slowest_time_constant(inst))
+    return batch
+
+
+def _step_warnings(inst, dt):
+    """The compass's product forcing is integrated by the trapezoid rule over each step
+    (simulate.py), accurate only when the step resolves the fastest instrument pole."""
+    if inst.product_forcing() is None:
+        return []
+    fastest = float(np.max(np.abs(np.linalg.eigvals(inst.system.proper().A))))
+    if fastest * dt <= 1.0:
+        return []
+    return [f'the step {dt:.4g} s does not resolve the fastest instrument pole '
+            f"({fastest:.4g} 1/s): the product forcing theta'' gamma is integrated by the "
+            f'trapezoid rule, so its variance is wrong; sample at >= '
+            f'{fastest:.3g} Hz']
+
+
+def _slowest_time_constant(inst):
+    poles = np.linalg.eigvals(inst.system.proper().A)
+    return 1.0 / float(np.min(-poles.real))
+
+
+class _HarmonicFit:
+    """Streaming least-squares fit of ``c0 + sum_k (s_k sin(k w t + ph) + c_k cos(...))``,
+    ``k = 1, 2``, to every channel: normal equations accumulated block by block."""
+
+    def __init__(self, omega, phase, p):
+        self.omega, self.phase = omega, phase
+        self.XtX = np.zeros((5, 5))
+        self.Xty = np.zeros((5, p))
+
+    def add(self, t, y):
+        ph = self.omega * t + self.phase
+        X = np.column_stack([np.ones_like(t), np.sin(ph), np.cos(ph), np.sin(2 * ph),
+                             np.cos(2 * ph)])
+        self.XtX += X.T @ X
+        self.Xty += X.T @ y
+
+    def coefficients(self):
+        return np.linalg.lstsq(self.XtX, self.Xty, rcond=None)[0]
+
+
+def _wrap(phase):
+    return (phase + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _configure_simulate(p):
+    _add_model_arguments(p)
+    p.add_argument('--duration', type=float, required=True, metavar='SECONDS',
+                   help='simulated time, s')
+    p.add_argument('--rate', type=float, required=True, metavar='HZ', help='sample rate, Hz')
+    p.add_argument('--seed', type=int, default=None, metavar='N',
+                   help='seed of the random generator (default: fresh, reported)')
+    p.add_argument('--method', choices=('exact', 'sampled'), default='exact',
+                   help='exact: roll and instrument as one exactly discretized system; '
+                   'sampled: the instrument sees only roll samples, as a node does')
+    p.add_argument('--burn-in', type=float, default=None, metavar='SECONDS',
+                   help='simulated and dropped before the statistics (default: 0 for exact, '
+                   '10 slowest instrument time constants for sampled)')
+    p.add_argument('--block', type=int, default=1 << 16, metavar='N',
+                   help='samples per streamed block (memory, not results)')
+
+
+def simulate_document(roll, inst, duration_s, rate_hz, seed, method='exact', burn_in_s=None,
+                      block=1 << 16):
+    """Run :func:`~gyro_nodes.core.simulate.simulate` block by block and summarize it.
+
+    Nothing is kept but running sums: per channel a
+    :class:`~gyro_nodes.core.stats.ChannelStatistics` (moments and non-overlapping batch
+    means) and, under harmonic roll, the normal equations of a sin/cos fit.
+
+    Confidence intervals (random roll): the run is cut into batches of
+    ``20 x`` the channel's correlation time (:func:`_batch_seconds`); batches that long are
+    nearly independent, so the spread of the batch means (and of the batch mean squares about
+    the run mean) gives the standard error of the run's mean (variance), and the interval is
+    that +- ``t_{0.975, B-1}`` standard errors over the ``B`` complete batches. With fewer than
+    10 batches the interval is null: the run is too short to say how uncertain it is. For
+    channels whose spectrum vanishes at zero frequency (every roll-driven error here), the
+    mean's interval is conservative (its error falls like ``1/T``, batch means assume
+    ``1/sqrt(T)``).
+    """
+    from .core import estimate_floor
+    from .core.simulate import simulate
+    from .core.stats import ChannelStatistics
+
+    duration_s = _positive('duration', duration_s)
+    rate_hz = _positive('rate', rate_hz)
+    block = int(block)
+    if block < 1:
+        raise ParameterError('block', block, 'must be >= 1')
+    if burn_in_s is None:
+        burn_in_s = 0.0 if method == 'exact' else 10.0 * _slowest_time_constant(inst)
+    burn_in_s = float(burn_in_s)
+    if not (math.isfinite(burn_in_s) and burn_in_s >= 0.0):
+        raise ParameterError('burn_in', burn_in_s, 'must be a finite number >= 0')
+    if seed is None:
+        seed = int(np.random.default_rng().integers(2**63))
+    rng = np.random.default_rng(seed)
+    theory = theory_document(roll, inst)
+    dt = 1.0 / rate_hz
+    channels = inst.channels
+    stats, batch = {}, {}
+    if roll.is_random:
+        for ch in channels:
+            if theory['outputs'][ch]['variance'] is None:
+                continue
+            batch[ch] = max(_batch_seconds(roll, inst, ch), dt)
+            stats[ch] = ChannelStatistics(window_s=max(duration_s, 60.0 * dt),
+                                          batch_s=batch[ch], dt_s=dt)
+        fit = None
+    else:
+        stats = {ch: ChannelStatistics(window_s=max(duration_s, 60.0 * dt), batch_s=duration_s,
+                                       dt_s=dt) for ch in channels}
+        fit = _HarmonicFit(roll.omega, roll.phase, len(channels))
+    n = 0
+    for b in simulate(roll, inst, duration_s, rate_hz, rng, method=method, block=block,
+                      burn_in_s=burn_in_s):
+        n += b.t.size
+        for i, ch in enumerate(channels):
+            if ch in stats:
+                stats[ch].update(b.t, b.outputs[:, i])
+        if fit is not None:
+            fit.add(b.t, b.outputs)
+
+    doc = {'model': inst.name, 'roll': roll.as_dict(), 'params': inst.as_dict(),
+           'method': method, 'duration_s': duration_s, 'rate_hz': rate_hz, 'seed': seed,
+           'burn_in_s': burn_in_s, 'n_samples': n, 'outputs': {}, 'derived': theory['derived'],
+           'warnings': _step_warnings(inst, dt)}
+    coef = fit.coefficients() if fit is not None else None
+    offset = math.pi / 2 if inst.input_kind == 'rate' else 0.0    # u ~ cos(w t + ph)
+    for i, ch in enumerate(channels):
+        th = theory['outputs'][ch]
+        out = {'mean': None, 'variance': None, 'std': None, 'ci95_mean': None,
+               'ci95_variance': None, 'theory_mean': th['mean'],
+               'theory_variance': th['variance']}
+        if ch not in stats:
+            out['reason'] = th.get('reason', 'undefined')
+            doc['outputs'][ch] = out
+            continue
+        s = stats[ch].summary()
+        out.update(mean=s['mean'], variance=s['variance'], std=s['std'])
+        if roll.is_random:
+            out.update(ci95_mean=s['ci95_mean'], ci95_variance=s['ci95_variance'],
+                       batch_s=s['batch_s'], batches=s['batches'])
+            fl = estimate_floor(roll, inst, ch, max(n, 1) * dt)
+            out['floor_std_variance'] = fl['std_variance']
+            if s['ci95_variance'] is None:
+                need = 10.0 * batch[ch]
+                out['reason'] = (f'run too short for a confidence interval: {s["batches"]} '
+                                 f'complete batches of {batch[ch]:.4g} s (20 correlation '
+                                 f'times), 10 needed: simulate >= {need:.4g} s')
+        else:
+            c = coef[:, i]
+            amp = math.hypot(c[1], c[2])
+            out.update(amplitude=amp, phase_rad=_wrap(math.atan2(c[2], c[1]) - offset),
+                       theory_amplitude=th['amplitude'], theory_phase_rad=th['phase_rad'],
+                       reason='regular roll is deterministic: no confidence interval')
+            if 'amplitude_2w' in th:
+                out['amplitude_2w'] = math.hypot(c[3], c[4])
+                out['theory_amplitude_2w'] = th['amplitude_2w']
+        doc['outputs'][ch] = out
+    return doc
+
+
+def _render_simulate(doc):
+    head = (_header(doc) + f'\nrun     method={doc["method"]} duration_s={_fmt(doc["duration_s"])}'
+            f' rate_hz={_fmt(doc["rate_hz"])} seed={doc["seed"]} '
+            f'burn_in_s={_fmt(doc["burn_in_s"])} n_samples={doc["n_samples"]}')
+    harmonic = doc['roll']['form'] == 'harmonic'
+    rows, notes = [], []
+    for ch, o in doc['outputs'].items():
+        if harmonic:
+            rows.append([ch, o['amplitude'], o['theory_amplitude'], o['phase_rad'],
+                         o['theory_phase_rad'], o['mean'], o['theory_mean']])
+        else:
+            rows.append([ch, o['mean'], o['ci95_mean'], o['theory_mean'], o['variance'],
+                         o['ci95_variance'], o['theory_variance']])
+            if o.get('reason'):
+                notes.append(f'{ch}: {o["reason"]}')
+    if harmonic:
+        headers = ['channel', 'amplitude', 'theory', 'phase_rad', 'theory', 'mean', 'theory']
+    else:
+        headers = ['channel', 'mean', 'ci95_mean', 'theory', 'variance', 'ci95_variance',
+                   'theory']
+    text = head + '\n\n' + _table(headers, rows)
+    notes += [f'warning: {w}' for w in doc['warnings']]
+    if notes:
+        text += '\n' + '\n'.join(notes)
+    return text + _render_derived(doc)
+
+
+def run_simulate(args):
+    inst, roll = _model_and_roll(args)
+    doc = simulate_document(roll, inst, args.duration, args.rate, args.seed, args.method,
+                            args.burn_in, args.block)
+    return _emit(args, doc, _render_simulate)
+
+
+# ----------------------------------------------------------------------------------
+# design
+# ----------------------------------------------------------------------------------
+def _configure_design(p):
+    _add_model_arguments(p)
+    p.add_argument('--free', required=True, metavar='NAME',
+                   help='the instrument parameter to select (e.g. b or c)')
+    p.add_argument('--max-std', action='append', required=True, metavar='CHANNEL=VALUE',
+                   help='limit on the stationary std of a channel (repeatable)')
+    p.add_argument('--bounds', type=float, nargs=2, default=None, metavar=('LOW', 'HIGH'),
+                   help='searched range of the free parameter (default: 1e-3..1e3 x its '
+                   'reference value, within its declared range)')
+
+
+def _render_design(doc):
+    def rows_of(d):
+        return [[iv['low']['value'], iv['low']['kind'] + _ch(iv['low']), iv['high']['value'],
+                 iv['high']['kind'] + _ch(iv['high'])] for iv in d['intervals']]
+
+    def _ch(b):
+        return f' ({b["channel"]})' if b['channel'] else ''
+
+    lims = ' '.join(f'{k}<={_fmt(v)}' for k, v in doc['max_std'].items())
+    text = (_header(doc) + f'\nfree    {doc["free"]} in [{_fmt(doc["bounds"][0])}, '
+            f'{_fmt(doc["bounds"][1])}]   std: {lims}\n\n')
+    headers = ['low', 'cut by', 'high', 'cut by']
+    if doc['empty']:
+        text += f'exact: no admissible value: {doc["reason"]}'
+    else:
+        text += 'exact (Lyapunov)\n' + _table(headers, rows_of(doc))
+    ap = doc.get('approximate')
+    if ap is not None:
+        text += '\n\nsmall-T approximation (Rivkin 4.12/4.14)\n'
+        text += (_table(headers, rows_of(ap)) if not ap['empty']
+                 else f'no admissible value: {ap["reason"]}')
+    elif doc.get('approximate_reason'):
+        text += f'\n\nno small-T approximation: {doc["approximate_reason"]}'
+    return text
+
+
+def run_design(args):
+    from .core.design import admissible_interval
+
+    inst, roll = _model_and_roll(args)
+    params = _key_values(args.param, '--param')
+    limits = _key_values(args.max_std, '--max-std')
+    res = admissible_interval(args.model, args.free, limits, roll=roll, params=params,
+                              bounds=args.bounds)
+    doc = {'model': inst.name, 'roll': roll.as_dict(), 'params': inst.as_dict()}
+    doc.update(res.as_dict())
+    return _emit(args, doc, _render_design)
+
+
+# ----------------------------------------------------------------------------------
+# reproduce
+# ----------------------------------------------------------------------------------
+def _half_unit(text):
+    """Half a unit in the last printed digit of a decimal string ('118.80' -> 0.005)."""
+    return 0.5 * 10.0 ** Decimal(text).as_tuple().exponent
+
+
+def reproduce_rows():
+    """Every number of the two papers, as MODELS.md gives it, beside the engine's value.
+
+    Returns
+    -------
+    list of dict
+        ``paper``, ``model``, ``quantity``, ``units``; ``printed`` (the paper's text) and
+        ``reference`` (the verified value of MODELS.md, as text; None where MODELS.md has
+        none); ``computed`` (by the engine: Lyapunov theory, harmonic response, model
+        formulas); ``check`` and ``check_method`` (a second, independent route where one
+        exists: the closed forms and Phillips integrals); ``agrees`` (``computed`` within half
+        a unit of the reference's last digit); ``note`` (why the printed value differs).
+    """
+    from .core import RollProcess, harmonic_response, make_instrument, stationary_stats
+    from .core import closed_forms as cf
+
+    rows = []
+
+    def row(paper, model, quantity, units, printed, reference, computed, check=None,
+            check_method=None, note=''):
+        agrees = None
+        if reference is not None:
+            agrees = bool(abs(computed - float(reference)) <= _half_unit(reference))
+        rows.append({'paper': paper, 'model': model, 'quantity': quantity, 'units': units,
+                     'printed': printed, 'reference': reference, 'computed': computed,
+                     'check': check, 'check_method': check_method, 'agrees': agrees,
+                     'note': note})
+
+    # -- Rivkin 1989: gyrotachometer (MODELS.md 2.1) ---------------------------------
+    R = 'Rivkin 1989'
+    tach = make_instrument('gyrotachometer')
+    p = tach.as_dict()
+    for q, units, ref in (('n', '1/s', '118.80'), ('T', 's', '0.0084173'),
+                          ('k', 's', '0.020648'), ('xi', '', '0.61326')):
+        row(R, 'gyrotachometer', q, units, ref, ref, p[q])
+    reg = RollProcess.from_params(form='harmonic')       # theta0 = 10 deg, w = 0.8
+    row(R, 'gyrotachometer', 'w (regular roll, period 8 s)', '1/s', '0.8', '0.8', reg.omega,
+        note='the paper rounds 2 pi / 8 s = 0.785 to 0.8; MODELS.md and this engine use 0.8')
+    hr = harmonic_response(reg, tach)
+    u_x0 = hr['reading']['amplitude'] / tach.harmonic_factors(reg.omega, 1.0)['gamma']
+    row(R, 'gyrotachometer', 'u_x0 = theta0 w', '1/s', '0.14', '0.13963', u_x0,
+        reg.amplitude * reg.omega, 'theta0 w of the regular roll',
+        note='the paper rounds u_x0 = theta0 w = 0.13963 to 0.14')
+    e0 = tach.harmonic_factors(reg.omega, u_x0)['e0']
+    e0_rounded = tach.harmonic_factors(reg.omega, 0.14)['e0']
+    row(R, 'gyrotachometer', 'e_0 = u_x0 sin(phi)', '1/s', '11.56e-4', '1.1532e-3', e0,
+        cf.harmonic_tachometer(p['T'], p['xi'], p['k'], reg.omega, u_x0)['e0'],
+        'closed form (harmonic_tachometer)',
+        note=f'the paper computes e_0 from the rounded u_x0 = 0.14, which gives '
+        f'{e0_rounded:.4e} (the engine with u_x0 = 0.14)')
+    rate = RollProcess.from_params(form='rate')
+    st = stationary_stats(rate, tach)['error']
+    De_cf = cf.rivkin_error_variance(rate.variance, rate.mu, rate.lam, p['T'], p['xi'])
+    row(R, 'gyrotachometer', 'D[e] (rate-form roll)', '1/s^2', '1.5315e-7', '1.5315e-7',
+        st['variance'], De_cf, 'Rivkin 4.11 closed form')
+    row(R, 'gyrotachometer', 'sigma_e', '1/s', '3.913e-4', '3.913e-4', st['std'],
+        math.sqrt(De_cf), 'sqrt of Rivkin 4.11')
+
+    # -- Roitenberg 1960: gyrostabilizer (MODELS.md 2.2) -----------------------------
+    Ro = 'Roitenberg 1960'
+    stab = make_instrument('gyrostabilizer')
+    angle = RollProcess.from_params(form='angle')
+    row(Ro, 'gyrostabilizer', 'q = H / sqrt(A B)', '1/s', '21.213', '21.213',
+        stab.as_dict()['q'])
+    sa = stationary_stats(angle, stab)['alpha']
+    Da_cf = cf.stabilizer_alpha_variance(angle, stab)
+    row(Ro, 'gyrostabilizer', 'D[alpha]', 'rad^2', '0.603e-6', '5.874e-7', sa['variance'],
+        Da_cf, 'Phillips I5 (Roitenberg 1.22)',
+        note='an arithmetic slip in the paper: the Lyapunov equation, the Phillips integral '
+        'I5 and quadrature all give 5.874e-7 (MODELS.md 2.2)')
+    row(Ro, 'gyrostabilizer', 'sigma_alpha', 'rad', '7.664e-4', '7.664e-4', sa['std'],
+        math.sqrt(Da_cf), 'sqrt of Phillips I5')
+    row(Ro, 'gyrostabilizer', 'sigma_alpha', 'arcmin', '2.63', '2.63', sa['std'] * ARCMIN,
+        math.sqrt(Da_cf) * ARCMIN, 'sqrt of Phillips I5')
+
+    # -- Roitenberg 1960: gyro-pendulum (MODELS.md 2.3) ------------------------------
+    pend_exact = make_instrument('gyropendulum')
+    row(Ro, 'gyropendulum', 'a_H = lP_H r / g', 's', '0.006', '0.00612',
+        pend_exact.params['a_H'],
+        note='the paper rounds a_H = 0.00612 to 0.006 and uses 0.006 in the numbers below, '
+        'as they are computed here; the default of the engine is the exact lP_H r / g')
+    pend = make_instrument('gyropendulum', {'a_H': 0.006})
+    pd = pend.as_dict()
+    row(Ro, 'gyropendulum', 'k = sqrt(x_H lP_H)', '1/s', '0.02', '0.02', pd['k'])
+    row(Ro, 'gyropendulum', 'period 2 pi / k', 's', '314', '314', pd['period_s'])
+    row(Ro, 'gyropendulum', 'zeta', '1/s', '0.01', '0.01', pd['zeta'])
+    sp = stationary_stats(angle, pend)['alpha']
+    Dp_cf = cf.pendulum_variances(angle, pend)['alpha']
+    row(Ro, 'gyropendulum', 'D[alpha] (a_H = 0.006)', 'rad^2', '4.365e-10', '4.365e-10',
+        sp['variance'], Dp_cf, 'Phillips I4 (Roitenberg 2.20)')
+    row(Ro, 'gyropendulum', 'sigma_alpha (a_H = 0.006)', 'rad', '2.089e-5', '2.089e-5',
+        sp['std'], math.sqrt(Dp_cf), 'sqrt of Phillips I4')
+    row(Ro, 'gyropendulum', 'sigma_alpha (a_H = 0.006)', 'arcsec', '4.3', '4.3',
+        sp['std'] * ARCSEC, math.sqrt(Dp_cf) * ARCSEC, 'sqrt of Phillips I4')
+
+    # -- Roitenberg 1960: gyrocompass (MODELS.md 2.4) --------------------------------
+    comp = make_instrument('gyrocompass')            # Tn = 0.5 s, zeta = 0.2 n
+    cp = comp.params
+    k_of_period = make_instrument('gyrocompass', {'Tk': 84.4 * 60.0}).params['k']
+    row(Ro, 'gyrocompass', 'k = 2 pi / (84.4 min)', '1/s', '1.24e-3', '1.24e-3', k_of_period,
+        note=f'the paper gives the period 84.4 min and k rounded to 1.24e-3; with k = 1.24e-3, '
+        f'as used here, the period is {cp["Tk"] / 60.0:.2f} min')
+    a = cf.compass_a(angle.mu, angle.nu, angle.variance, cp['k'], cp['lat_deg'], cp['r'],
+                     cp['g'], cp['U'])
+    sin2psi = math.sin(2.0 * math.radians(cp['psi_deg']))
+    sc = stationary_stats(angle, comp)
+    # the engine's x* (Lyapunov, Stratonovich product mean) over a sin(2 psi): I4 by a route
+    # that shares nothing with the I4 formula
+    I4_engine = sc['deviation']['mean'] / (a * sin2psi)
+    x_engine = sc['deviation']['mean']
+    a_check = x_engine / (cf.compass_I4(angle.mu, angle.nu, cp['n'], cp['zeta']) * sin2psi)
+    row(Ro, 'gyrocompass', 'a', 'rad s', '-0.1846', '-0.1846', a, a_check,
+        'engine x* / (I4 sin 2psi) at Tn = 0.5 s')
+    slow = make_instrument('gyrocompass', {'Tn': 1200.0, 'zeta': 0.0})
+    I4_slow = cf.compass_I4(angle.mu, angle.nu, slow.params['n'], 0.0)
+    I4_slow_q = cf.spectral_compass_I4(angle.mu, angle.nu, slow.params['n'], 1e-9)
+    row(Ro, 'gyrocompass', 'I4 (Tn = 1200 s, zeta = 0)', '1/s', '-6.854e-5', '-6.854e-5',
+        I4_slow, I4_slow_q, 'quadrature of the cross-spectrum at zeta = 1e-9 (limit 0+)')
+    I4_fast = cf.compass_I4(angle.mu, angle.nu, cp['n'], cp['zeta'])
+    row(Ro, 'gyrocompass', 'I4 (Tn = 0.5 s, zeta = 0.2 n)', '1/s', '2.762', '2.762', I4_fast,
+        I4_engine, 'engine x* / (a sin 2psi): Lyapunov with the Stratonovich product')
+    row(Ro, 'gyrocompass', 'x* = a I4 sin(2 psi) (Tn = 0.5 s, psi = 45 deg)', 'rad', None,
+        None, x_engine, cf.compass_mean_deviation(angle, comp), 'closed form a I4 sin(2 psi)')
+    sign = cf.compass_I4_sign_change(angle.mu, angle.nu, 0.0)
+    n0 = angle.nu**2 / math.sqrt(angle.nu**2 - 4.0 * angle.mu**2)
+    row(Ro, 'gyrocompass', 'Tn where I4 changes sign (zeta = 0)', 's', None, None,
+        sign['Tn'][0] if sign['Tn'] else None, 2.0 * math.pi / n0,
+        'n^2 = nu^4 / (nu^2 - 4 mu^2)',
+        note='where I4 changes sign is not what the printed paper says (MODELS.md 2.4): '
+        'derived from the numerator of I4 at zeta = 0, n^2 ((nu^2 - 4 mu^2) n^2 - nu^4); '
+        'I4 < 0 for longer periods (the practical compass), > 0 for shorter')
+    return rows
+
+
+def _configure_reproduce(p):
+    p.add_argument('--json', action='store_true', help='one JSON object on stdout')
+
+
+def _render_reproduce(doc):
+    rows, notes = [], []
+    for r in doc['rows']:
+        mark = ''
+        if r['note']:
+            notes.append(r['note'])
+            mark = f'[{len(notes)}]'
+        rows.append([r['model'], r['quantity'], r['units'], r['printed'] or '-',
+                     r['reference'] or '-', r['computed'], r['check'],
+                     '-' if r['agrees'] is None else r['agrees'], mark])
+    headers = ['model', 'quantity', 'units', 'printed', 'reference', 'computed', 'check',
+               'agrees', 'note']
+    text = ('Numbers of Rivkin (1989) and Roitenberg (1960): printed, verified (MODELS.md), '
+            'computed here\n\n' + _table(headers, rows) + '\n')
+    text += '\n'.join(f'[{i}] {n}' for i, n in enumerate(notes, 1))
+    text += '\n\nall computed values agree with the references: ' + (
+        'yes' if doc['all_agree'] else 'NO')
+    return text
+
+
+def run_reproduce(args):
+    rows = reproduce_rows()
+    doc = {'rows': rows, 'all_agree': all(r['agrees'] is not False for r in rows)}
+    _emit(args, doc, _render_reproduce)
+    return 0 if doc['all_agree'] else 1
+
+
+# ----------------------------------------------------------------------------------
+# table and entry point
+# ----------------------------------------------------------------------------------
+SUBCOMMANDS = [
+    Subcommand('theory', 'stationary (or harmonic) statistics of every output channel',
+               _configure_theory, run_theory),
+    Subcommand('simulate', 'simulate roll and instrument: statistics, confidence intervals',
+               _configure_simulate, run_simulate),
+    Subcommand('design', 'values of one parameter that meet limits on output stds',
+               _configure_design, run_design),
+    Subcommand('reproduce', 'every number of the two papers beside the value computed here',
+               _configure_reproduce, run_reproduce),
+    Subcommand('bag', 'inspect a bag (info) or rebuild a broken one (recover)',
+               lambda p: importlib.import_module('gyro_nodes.bag_cli').configure(p),
+               'gyro_nodes.bag_cli:run'),
+]
+
+
+class _UsageError(Exception):
+    """A command line that argparse cannot parse (reported on one line, exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise _UsageError(f'{self.prog}: {message}')
+
+
+def build_parser():
+    """The argument parser, with one subparser per row of :data:`SUBCOMMANDS`."""
+    parser = _Parser(
+        prog=PROG, description='Dynamic errors of gyroscopic instruments on a rolling ship '
+        '(MODELS.md).')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
+    for cmd in SUBCOMMANDS:
+        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help)
+        cmd.configure(p)
+        p.set_defaults(_subcommand=cmd)
+    return parser
+
+
+def _one_line(text):
+    return ' '.join(str(text).split())
+
+
+def main(argv=None):
+    """Entry point of ``gyro-errors``; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:          # --help, --version
+        return exc.code if isinstance(exc.code, int) else 0
+    except _UsageError as exc:
+        print(f'{_one_line(exc)} (see {PROG} --help)', file=sys.stderr)
+        return 2
+    try:
+        return int(args._subcommand.resolve()(args) or 0)
+    except (ParameterError, InfiniteVarianceError) as exc:
+        print(f'{PROG}: error: {_one_line(exc)}', file=sys.stderr)
+        return 2
+    except (ArithmeticError, np.linalg.LinAlgError) as exc:
+        print(f'{PROG}: numerical failure: {_one_line(exc)}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
