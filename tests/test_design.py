@@ -136,7 +136,11 @@ def test_interval_cut_by_instability():
     res = admissible_interval('gyrostabilizer', 'm', {'alpha': 1e3})
     high = res.intervals[-1].high
     assert high.kind == 'instability'
-    assert high.value == pytest.approx(250.0 * 30.0 / 50.0, rel=1e-9)
+    # Within ~1e-8 of the margin the variance exceeds 1e7 and two Lyapunov solutions of it
+    # disagree beyond 1e-6, so the engine gives no number there: the set ends where the
+    # std stops being computable, a few 1e-9 short of the Routh margin.
+    assert high.value == pytest.approx(250.0 * 30.0 / 50.0, rel=1e-8)
+    assert high.value <= 150.0
     assert res.contains(high.value)
     make_instrument('gyrostabilizer', {'m': high.value})        # stable at the reported end
     with pytest.raises(ParameterError, match='unstable'):

@@ -39,6 +39,7 @@ LIMIT = 'limit'                # a channel's std equals its limit there
 INSTABILITY = 'instability'    # the instrument is unstable beyond it
 INVALID = 'invalid'            # the parameter value is refused beyond it (not instability)
 UNDEFINED = 'undefined'        # a channel has no finite stationary std beyond it
+NOT_COMPUTABLE = 'not_computable'  # double precision gives no correct std beyond it (stiff)
 RANGE = 'range'                # the parameter's declared range ends there
 SEARCH = 'search_bound'        # the searched bounds end there: the set may extend beyond
 
@@ -52,8 +53,8 @@ class Boundary:
     value : float
         The parameter value at the end.
     kind : str
-        ``'limit'``, ``'instability'``, ``'invalid'``, ``'undefined'``, ``'range'`` or
-        ``'search_bound'``.
+        ``'limit'``, ``'instability'``, ``'invalid'``, ``'undefined'``, ``'not_computable'``,
+        ``'range'`` or ``'search_bound'``.
     channel : str or None
         For ``'limit'``: the channel whose std equals its limit at ``value``.
     reason : str
@@ -245,7 +246,14 @@ class _Evaluator:
                 std = self.stds(self.roll, inst, list(self.limits))
         except InfiniteVarianceError as exc:
             return UNDEFINED, None, str(exc)
-        except (RuntimeWarning, ArithmeticError, np.linalg.LinAlgError) as exc:
+        except ArithmeticError as exc:
+            poles = inst.system.poles()
+            margin = float(np.max(poles.real / np.maximum(np.abs(poles), 1e-300)))
+            if margin > -1e-6:      # the Lyapunov operator is nearly singular there
+                return INSTABILITY, None, (f'{self.free} = {x!r}: the instrument is '
+                                           f'numerically at the margin of stability ({exc})')
+            return NOT_COMPUTABLE, None, f'{self.free} = {x!r}: {exc}'
+        except (RuntimeWarning, np.linalg.LinAlgError) as exc:
             return INSTABILITY, None, (f'{self.free} = {x!r}: the instrument is numerically '
                                        f'at the margin of stability ({exc})')
         ratios = {}

@@ -14,7 +14,7 @@ smooth-roll (Stratonovich) sense: ``E[X o X'^T] = P A_aug' + G_aug G_aug' / 2``.
 import math
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov, solve_sylvester
+from scipy.linalg import matrix_balance, solve_continuous_lyapunov, solve_sylvester
 
 from .errors import InfiniteVarianceError, ParameterError
 from .roll import RollProcess
@@ -47,8 +47,13 @@ def _exact_residual(A, P, Q):
                      for i in range(n)])
 
 
-def lyapunov(A, Q):
+def lyapunov(A, Q, balance=False):
     """Solve ``A P + P A' + Q = 0`` and check the residual.
+
+    With ``balance=True`` the equation is solved for ``A`` balanced by a diagonal
+    similarity (exact powers of two) and transformed back: a second, differently rounded
+    solution, which :meth:`AugmentedSystem.variance` compares with the first to detect
+    outputs that a stiff system leaves without correct digits.
 
     Notes
     -----
@@ -68,11 +73,21 @@ def lyapunov(A, Q):
     if eig.size and np.max(eig.real) >= 0:
         raise ParameterError('A', float(np.max(eig.real)),
                              'the augmented system is not asymptotically stable')
-    P = solve_continuous_lyapunov(A, -Q)
+    if balance:
+        _, (sc, _) = matrix_balance(A, permute=False, separate=True)
+    else:
+        sc = np.ones(A.shape[0])
+    Ab = A / sc[:, None] * sc[None, :]
+
+    def solve(Qx):
+        Pb = solve_continuous_lyapunov(Ab, -(Qx / sc[:, None] / sc[None, :]))
+        return sc[:, None] * Pb * sc[None, :]
+
+    P = solve(Q)
     P = 0.5 * (P + P.T)
     R = _exact_residual(A, P, Q)
     for _ in range(2):
-        D = solve_continuous_lyapunov(A, -0.5 * (R + R.T))
+        D = solve(0.5 * (R + R.T))
         P_next = P + 0.5 * (D + D.T)
         R_next = _exact_residual(A, P_next, Q)
         if not np.linalg.norm(R_next, 1) < np.linalg.norm(R, 1):
@@ -140,6 +155,7 @@ class AugmentedSystem:
         C[:, 2:] += pr.C
         self.C = C
         self._P = None
+        self._Pb = None
 
     @property
     def channels(self):
@@ -152,6 +168,30 @@ class AugmentedSystem:
         if self._P is None:
             self._P = lyapunov(self.A, np.outer(self.G, self.G))
         return self._P
+
+    def variance(self, row, rtol=1e-6):
+        """``row P row'``, checked against a second, balanced solution of the Lyapunov
+        equation.
+
+        Raises
+        ------
+        ArithmeticError
+            When the two disagree by more than ``rtol`` or the variance is negative: the
+            instrument's time scales are too far apart for double precision (a stiff
+            extension such as circuit time constants far below the roll's), so no number
+            is given.
+        """
+        P = self.covariance()
+        var = float(row @ P @ row)
+        if self._Pb is None:
+            self._Pb = lyapunov(self.A, np.outer(self.G, self.G), balance=True)
+        var_b = float(row @ self._Pb @ row)
+        if var < 0 or abs(var - var_b) > rtol * max(abs(var), abs(var_b)):
+            raise ArithmeticError(
+                f'stationary variance not computable in double precision ({var:.6g} and '
+                f'{var_b:.6g} from two solutions): the instrument is too stiff against the '
+                'roll (time scales too far apart)')
+        return var
 
     def output_row(self, channel):
         idx = self.instrument.channel_index(channel)
@@ -281,7 +321,7 @@ def stationary_stats(roll, instrument, channels=None):
             st['reason'] = 'the gyrosphere oscillation is undamped (zeta = 0): no stationary state'
         else:
             row = aug.C[idx]
-            var = float(row @ P @ row)
+            var = aug.variance(row)
             if instrument.product_forcing() is not None and ch != instrument.product_forcing()[1]:
                 var_q = _quadratic_forcing_variance(aug, ch)
                 st['variance_gaussian'] = var
