@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ParameterError
-from .recursion import propagate
+from .recursion import LinearRecursion
 
 __all__ = ['ROLL_DEFAULTS', 'RollProcess', 'RollGenerator', 'sample_roll']
 
@@ -246,6 +246,9 @@ class RollGenerator:
             self.Phi, Qd = exact_noise_discretization(F, G, self.dt)
             self._Lq = psd_sqrt(Qd)
             self._L0 = psd_sqrt(roll.stationary_covariance())
+            # x[k] = Phi x[k-1] + Lq z[k]: kept across calls, so that it continues from its
+            # exact internal state (the split of the samples into calls changes no bit)
+            self._rec = LinearRecursion(self.Phi, self._Lq)
             self._x = None
 
     @property
@@ -268,14 +271,13 @@ class RollGenerator:
         start = 0
         if self._x is None:
             x[0] = self._L0 @ z[0]
-            prev = x[0]
+            prev = x[0].copy()
             start = 1
         else:
             prev = self._x
         if n > start:
-            q = z[start:] @ self._Lq.T
-            x[start:] = propagate(self.Phi, q, prev)
-        self._x = x[-1].copy()
+            x[start:], prev = self._rec.run(z[start:], prev)
+        self._x = prev
         self._k += n
         return t, x
 

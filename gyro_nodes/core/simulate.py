@@ -14,17 +14,20 @@ that cubic (``expm`` of the instrument augmented with the polynomial's derivativ
 - ``lagrange`` (rate form; only the rate ``u`` is sampled): the cubic through the last four
   samples, used on the last interval (causal, no delay).
 
-The gyrocompass's forcing ``K1 theta'' gamma`` is integrated over each step by the midpoint
-rule ``(gamma[k-1] + gamma[k]) / 2 * (theta'[k] - theta'[k-1])`` in both paths, which is the
-smooth-roll (Stratonovich) sense of MODELS.md 2.4, and enters the compass as a constant
-forcing over the step.
+The gyrocompass's forcing ``K1 theta'' gamma`` is integrated over each step by parts
+(:class:`_ProductForcing`), in both paths: with ``gamma = c_v theta' + g`` the step
+integral is ``c_v [theta'^2/2] + [theta' g] - Int theta' g' dt``, the last term by the
+trapezoid rule. Its expectation is exactly ``dt E[theta'' gamma]`` in the smooth-roll
+(Stratonovich) sense of MODELS.md 2.4 at any step; the midpoint rule
+``(gamma[k-1] + gamma[k]) / 2 * (theta'[k] - theta'[k-1])`` was measured to be biased by
+O(dt). The result enters the compass as a constant forcing over the step.
 """
 
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
+from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .errors import InfiniteVarianceError, ParameterError
 from .recursion import LinearRecursion
@@ -32,7 +35,7 @@ from .roll import RollGenerator, exact_noise_discretization, psd_sqrt
 from .theory import AugmentedSystem, stationary_stats, steady_state_map
 
 __all__ = ['SimBlock', 'ExactSimulation', 'SampledSimulation', 'simulate', 'hermite_map',
-           'lagrange_map']
+           'lagrange_map', 'sampled_path_variance']
 
 
 @dataclass
@@ -447,3 +450,113 @@ def simulate(roll, instrument, duration_s, rate_hz, rng, method='exact', block=1
         if done >= 0:
             yield b
         done += n
+
+
+def sampled_path_variance(roll, instrument, dt, reconstruction=None):
+    """Exact stationary mean and variance of the sampled path's outputs, seed-free.
+
+    The sampled path (:class:`SampledSimulation` fed by :class:`RollGenerator`) is itself a
+    discrete-time linear system driven by white noise: the exact discrete roll
+    ``x_r[k] = Phi_r x_r[k-1] + q[k]`` (MODELS.md 1.4), the reconstruction stencil built from
+    its samples, and the instrument's recursion ``xi[k] = Ad xi[k-1] + Bin s[k]``,
+    ``y[k] = C xi[k] + Dd s[k]``. With the joint state
+
+        S[k] = (x_r[k], stencil memory, xi[k])
+        memory = x_r[k-1] (Hermite: s[k] = (r[k-1], r'[k-1], r[k], r'[k]))
+               = u[k-1], u[k-2], u[k-3] (Lagrange: s[k] = u[k-3..k])
+
+    ``S[k] = M S[k-1] + Nq q[k]`` and the stationary covariance solves the discrete
+    Lyapunov equation ``Sigma = M Sigma M' + Nq Qd Nq'``. Its outputs' variances differ from
+    :func:`~gyro_nodes.core.theory.stationary_stats` only by the error of the sampled path
+    (reconstruction between samples), which this function therefore measures exactly.
+
+    Parameters
+    ----------
+    roll : RollProcess
+        Irregular roll (angle or rate form).
+    instrument : Instrument
+    dt : float
+        Sample step, s.
+    reconstruction : {'hermite', 'lagrange'}, optional
+        As in :class:`SampledSimulation` (default by the roll's form).
+
+    Returns
+    -------
+    dict
+        channel -> ``{'mean', 'variance', 'std'}``. The compass deviation, non-Gaussian
+        through its product forcing, gets its exact mean (``K1 E[theta'' gamma] / (U cos
+        phi)`` with the sampled path's ``E[J] = -dt E[theta' g']``) and ``variance = None``.
+
+    Raises
+    ------
+    ParameterError
+        For harmonic roll, or what :class:`SampledSimulation` refuses.
+    """
+    if not roll.is_random:
+        raise ParameterError('form', roll.form, 'sampled_path_variance needs irregular roll')
+    base = 'rate' if roll.form == 'rate' else 'angle'
+    sam = SampledSimulation(instrument, dt, base=base, reconstruction=reconstruction)
+    rec = sam.rec
+    n = rec.order
+    F, G = roll.shaping_filter()
+    Phi_r, Qd = exact_noise_discretization(F, G, sam.dt)
+    hermite = sam.reconstruction == 'hermite'
+    nm = 2 if hermite else 3                        # memory size
+    N = 2 + nm + n
+    M = np.zeros((N, N))
+    Nq = np.zeros((N, 2))
+    M[:2, :2] = Phi_r
+    Nq[:2] = np.eye(2)
+    # stencil s[k] = Sx S[k-1] + Sq q[k]
+    Sx = np.zeros((4, N))
+    Sq = np.zeros((4, 2))
+    if hermite:
+        M[2:4, :2] = np.eye(2)                      # memory := x_r[k-1]
+        Sx[:2, :2] = np.eye(2)
+        Sx[2:, :2] = Phi_r
+        Sq[2:] = np.eye(2)
+    else:
+        M[2, 0] = 1.0                               # u[k-1] := e1 x_r[k-1]
+        M[3, 2] = 1.0                               # u[k-2] := old u[k-1]
+        M[4, 3] = 1.0                               # u[k-3] := old u[k-2]
+        Sx[0, 3] = 1.0                              # u[k-3] = old u[k-2]
+        Sx[1, 2] = 1.0                              # u[k-2] = old u[k-1]
+        Sx[2, 0] = 1.0                              # u[k-1] = e1 x_r[k-1]
+        Sx[3, :2] = Phi_r[0]                        # u[k] = e1 x_r[k]
+        Sq[3] = np.eye(2)[0]
+    i0 = 2 + nm
+    M[i0:, i0:] = rec.Phi
+    M[i0:] += rec.Bin @ Sx
+    Nq[i0:] = rec.Bin @ Sq
+    Sigma = solve_discrete_lyapunov(M, Nq @ Qd @ Nq.T, method='bilinear')
+    Sigma = 0.5 * (Sigma + Sigma.T)
+    # outputs and the stencil as rows of S[k]: s[k] in terms of S[k] itself
+    Sk = np.zeros((4, N))
+    if hermite:
+        Sk[:2, 2:4] = np.eye(2)                     # (r, r')[k-1] = memory
+        Sk[2:, :2] = np.eye(2)                      # (r, r')[k] = x_r[k]
+    else:
+        Sk[0, 4] = Sk[1, 3] = Sk[2, 2] = 1.0
+        Sk[3, 0] = 1.0
+    Y = np.zeros((rec.C.shape[0], N))
+    Y[:, i0:] = rec.C
+    Y += rec.Dd @ Sk
+    cov = Y @ Sigma @ Y.T
+    out = {}
+    pf = instrument.product_forcing()
+    p = len(instrument.channels)
+    for i, ch in enumerate(instrument.channels):
+        var = float(cov[i, i])
+        out[ch] = {'mean': 0.0, 'variance': var, 'std': math.sqrt(max(var, 0.0))}
+    if pf is not None:
+        Bf, gch = pf
+        rate_row = np.zeros(N)
+        rate_row[1] = 1.0                           # theta'[k]
+        e_rate_gd = float(rate_row @ Sigma @ Y[p + 1])
+        pr = sam.proper
+        dc = -pr.C @ np.linalg.solve(pr.A, Bf)      # DC gain forcing -> channels
+        for i, ch in enumerate(instrument.channels):
+            if ch != gch:
+                out[ch] = {'mean': float(dc[i] * -e_rate_gd), 'variance': None, 'std': None,
+                           'reason': 'non-Gaussian (product forcing): only its mean is exact'}
+    return out

@@ -1,0 +1,185 @@
+"""Speed of the simulation paths against scipy baselines, all measured in this one run.
+
+For each model (paper parameters, paper roll) at the node's default rate (100 Hz) and both
+paths, the time to simulate 1e6 samples is set against
+
+- ``scipy.signal.lfilter`` on a filter of the same order: for the exact path the augmented
+  order (roll + instrument), the time including the generation of its 1e6 normal inputs;
+  for the sampled path the instrument's order, run on the same 1e6 roll samples;
+- ``scipy.signal.dlsim`` on the same discrete system as ours (for the exact path including
+  the generation of its ``1e6 x n`` normal inputs, for the sampled path including the
+  building of its stencil input).
+
+Ratios printed: ``ours / lfilter`` (target: 3 or less) and ``dlsim / ours`` (target: 50 or
+more). "ours" runs the 1e6 samples in calls of 2^18 samples, as ``simulate()`` does;
+"one call" passes them in one call (then its arrays of tens of MB come fresh from the
+system, and their page faults can double the time). Times are the best of ``--repeat``
+runs (dlsim: one run), each on a freshly built simulation whose construction
+(discretization, theory for the initial state, the recursion's decomposition) is not
+timed. The exact path needs one
+normal per state and sample (``n`` normals per step, where the lfilter baseline draws
+one): the column ``normals`` is the time of drawing them alone, a floor of the exact path.
+
+Usage::
+
+    python benchmarks/bench_simulate.py [--samples 1000000] [--repeat 5] [--rate 100]
+                                        [--dlsim-samples N]
+"""
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy
+from scipy.signal import dlsim, lfilter
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from gyro_nodes.core.instruments import MODELS, make_instrument  # noqa: E402
+from gyro_nodes.core.roll import RollGenerator  # noqa: E402
+from gyro_nodes.core.simulate import ExactSimulation, SampledSimulation  # noqa: E402
+from gyro_nodes.core.theory import default_roll_for  # noqa: E402
+
+#: Samples per call, as :func:`gyro_nodes.core.simulate.simulate` cuts a run by default.
+BLOCK = 1 << 18
+
+
+def best_of(fn, repeat, setup=None):
+    """Best time of ``fn(setup())`` over ``repeat`` runs; ``setup`` is not timed."""
+    times = []
+    for _ in range(repeat):
+        arg = setup() if setup is not None else None
+        t0 = time.perf_counter()
+        fn(arg) if setup is not None else fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _filter_of_order(order):
+    """A stable ``(b, a)`` of the given order (poles at 0.5; lfilter's time does not depend
+    on the coefficients, but the direct form of the instruments' own polynomials, with
+    poles within 1e-5 of 1 at 100 Hz, could overflow and time infinities)."""
+    return np.full(order + 1, 1.0 / (order + 1)), np.poly(np.full(order, 0.5))
+
+
+def _stencil(sim, r, rd):
+    """The (N, 4) input SampledSimulation builds from the samples (without its first one)."""
+    if sim.reconstruction == 'hermite':
+        return np.column_stack([r[:-1], rd[:-1], r[1:], rd[1:]])
+    full = np.concatenate([[r[0]] * 3, r[1:]])
+    return np.column_stack([full[:-3], full[1:-2], full[2:-1], full[3:]])
+
+
+def bench_model(model, n, rate_hz, repeat, n_dlsim):
+    inst = make_instrument(model)
+    roll = default_roll_for(inst)
+    dt = 1.0 / rate_hz
+    base = 'rate' if roll.form == 'rate' else 'angle'
+    rows = []
+
+    # -- exact path ---------------------------------------------------------------------
+    ex = ExactSimulation(roll, inst, dt, np.random.default_rng(0))
+    rec = ex.rec
+    order = rec.order
+
+    def new_exact():
+        return ExactSimulation(roll, inst, dt, np.random.default_rng(1))
+
+    def exact_blocks(sim):
+        for a in range(0, n, BLOCK):
+            sim.next(min(BLOCK, n - a))
+
+    new_exact().next(n)  # warm up
+    t_ours = best_of(exact_blocks, repeat, setup=new_exact)
+    t_one = best_of(lambda sim: sim.next(n), repeat, setup=new_exact)
+    b, a = _filter_of_order(order)
+    rng = np.random.default_rng(2)
+
+    def lfilter_exact():
+        lfilter(b, a, rng.standard_normal(n))
+
+    t_lf = best_of(lfilter_exact, repeat)
+    t_normals = best_of(lambda: rng.standard_normal((n, order)), repeat)
+    sys_d = (rec.Phi, rec.Bin, rec.C, np.zeros((rec.C.shape[0], rec.Bin.shape[1])), dt)
+    t0 = time.perf_counter()
+    dlsim(sys_d, rng.standard_normal((n_dlsim, rec.Bin.shape[1])))
+    t_dl = (time.perf_counter() - t0) * n / n_dlsim
+    rows.append((model, 'exact', order, t_ours, t_one, t_lf, t_dl, t_normals))
+
+    # -- sampled path -------------------------------------------------------------------
+    _, x = RollGenerator(roll, dt, np.random.default_rng(3)).next(n)
+    r, rd = x[:, 0], (x[:, 1] if base == 'angle' else None)
+
+    def new_sampled():
+        return SampledSimulation(inst, dt, base=base, roll=roll)
+
+    def sampled_blocks(sim):
+        for a in range(0, n, BLOCK):
+            sim.process(r[a : a + BLOCK], None if rd is None else rd[a : a + BLOCK])
+
+    new_sampled().process(r, rd)  # warm up
+    t_ours = best_of(sampled_blocks, repeat, setup=new_sampled)
+    t_one = best_of(lambda sim: sim.process(r, rd), repeat, setup=new_sampled)
+    sam = SampledSimulation(inst, dt, base=base, roll=roll)
+    srec = sam.rec
+    b, a = _filter_of_order(srec.order)
+    t_lf = best_of(lambda: lfilter(b, a, r), repeat)
+    sys_d = (srec.Phi, srec.Bin, srec.C, srec.Dd, dt)
+    m = n_dlsim + 1
+    t0 = time.perf_counter()
+    dlsim(sys_d, _stencil(sam, r[:m], None if rd is None else rd[:m]))
+    t_dl = (time.perf_counter() - t0) * n / n_dlsim
+    rows.append((model, 'sampled', srec.order, t_ours, t_one, t_lf, t_dl, None))
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--samples', type=int, default=1_000_000)
+    ap.add_argument('--repeat', type=int, default=5)
+    ap.add_argument('--rate', type=float, default=100.0, help='sample rate, Hz')
+    ap.add_argument(
+        '--dlsim-samples',
+        type=int,
+        default=None,
+        help='run dlsim on this many samples and scale (it is a Python loop, '
+        'linear in the samples); default: all',
+    )
+    args = ap.parse_args(argv)
+    n = args.samples
+    n_dlsim = args.dlsim_samples or n
+    print(
+        f'# {n:.0e} samples at {args.rate:g} Hz; best of {args.repeat} '
+        f'(dlsim: one run of {n_dlsim:.0e}, scaled to {n:.0e})'
+    )
+    print(
+        f'# python {platform.python_version()}, numpy {np.__version__}, '
+        f'scipy {scipy.__version__}, {platform.machine()}, {os.cpu_count()} cpus, '
+        f'OPENBLAS_NUM_THREADS={os.environ.get("OPENBLAS_NUM_THREADS", "unset")}'
+    )
+    load0 = os.getloadavg()[0]
+    rows = []
+    for model in MODELS:
+        rows += bench_model(model, n, args.rate, args.repeat, n_dlsim)
+    load1 = os.getloadavg()[0]
+    print(f'# load average (1 min) {load0:.2f} at start, {load1:.2f} at end')
+    head = (
+        '| model | path | order | ours (ms) | ours, one call (ms) | lfilter (ms) | '
+        'dlsim (ms) | ours / lfilter | dlsim / ours | normals (ms) |'
+    )
+    print(head)
+    print('|' + '---|' * 10)
+    for model, path, order, t, one, lf, dl, normals in rows:
+        nm = f'{normals * 1e3:.1f}' if normals is not None else ''
+        print(
+            f'| {model} | {path} | {order} | {t * 1e3:.1f} | {one * 1e3:.1f} | '
+            f'{lf * 1e3:.1f} | {dl * 1e3:.0f} | {t / lf:.1f} | {dl / t:.0f} | {nm} |'
+        )
+
+
+if __name__ == '__main__':
+    main()
