@@ -196,3 +196,20 @@ def test_sampled_path_converges_at_third_order_or_better(model):
             e1, e2 = abs(coarse[ch][key]), abs(fine[ch][key])
             if e1 > 1e-9:
                 assert e1 / max(e2, 1e-300) >= 7.0, (model, ch, key, e1, e2)
+
+
+def test_first_lagrange_sample_keeps_the_direct_term():
+    # Regression: the first output of the rate-form (Lagrange) path dropped the direct term
+    # d0 u of the error e = u_m - u, so e[0] came out as -u_m ~ u instead of ~1e-4 u. With
+    # the state started at E[xi | u0], the first output is the conditional mean E[e | u0]
+    # = Cov(e, u) / Var(u) u0, read off the stationary covariance of the augmented system.
+    from gyro_nodes.core.theory import AugmentedSystem
+
+    inst = make_instrument('gyrotachometer')
+    roll = RollProcess.from_params(form='rate')
+    aug = AugmentedSystem(roll, inst)
+    P = aug.covariance()
+    u0 = 0.06
+    expected = [float(aug.output_row(ch) @ P[:, 0] / P[0, 0] * u0) for ch in inst.channels]
+    y = SampledSimulation(inst, 0.01, base='rate', roll=roll).process([u0, u0])
+    np.testing.assert_allclose(y[0], expected, rtol=1e-9, atol=1e-15)

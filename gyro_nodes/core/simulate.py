@@ -391,7 +391,7 @@ class SampledSimulation:
             s0 = np.array([r[0], rdot[0]])
             self._x = self._init_map @ s0
             y[0] = self.rec.C @ self._x + self._D0 @ (s0 if self.reconstruction == 'hermite'
-                                                      else np.array([r[0], 0.0]))
+                                                      else np.array([0.0, r[0]]))
             self._hist = (np.array([r[0]] * 3), rdot[0])
             start = 1
         if N > start:
