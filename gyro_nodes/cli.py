@@ -740,6 +740,15 @@ SUBCOMMANDS = [
     Subcommand('bag', 'inspect a bag (info) or rebuild a broken one (recover)',
                lambda p: importlib.import_module('gyro_nodes.bag_cli').configure(p),
                'gyro_nodes.bag_cli:run'),
+    Subcommand('demo', 'the ROS 2 node suite on two simulated ships, in one process',
+               lambda p: importlib.import_module('gyro_nodes.nodes.demo').configure(p),
+               'gyro_nodes.nodes.demo:run_demo'),
+    Subcommand('replay', 'the instruments and the estimator on the roll of a bag, offline',
+               lambda p: importlib.import_module('gyro_nodes.replay').configure(p),
+               'gyro_nodes.replay:run'),
+    Subcommand('roll-bag', 'write a bag of roll from the exact generator, reproducibly',
+               lambda p: importlib.import_module('gyro_nodes.replay').configure_roll_bag(p),
+               'gyro_nodes.replay:run_roll_bag'),
 ]
 
 

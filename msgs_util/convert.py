@@ -28,12 +28,15 @@ __all__ = [
     'JointStateArrays',
     'arrays_to_joint_state',
     'decode_imu_batch',
+    'encode_imu_batch',
+    'encode_joint_state_batch',
     'euler_angle',
     'imu_batch_to_roll',
     'imu_to_roll',
     'joint_state_to_arrays',
     'ns_to_stamp',
     'roll_to_imu',
+    'roll_to_imu_batch',
     'stamp_to_ns',
 ]
 
@@ -400,3 +403,190 @@ def imu_batch_to_roll(batch, axis='x'):
     angle = np.asarray(euler_angle(batch.orientation, axis), dtype=float).reshape(-1)
     angle = np.where(batch.orientation_covariance[:, 0] == -1.0, np.nan, angle)
     return batch.stamp_ns, angle, batch.angular_velocity[:, index].copy()
+
+
+# --- vectorized encoders: many messages of one layout as the rows of a uint8 array ---------
+
+_ENCAPSULATION = b'\x00\x01\x00\x00'  # little-endian plain CDR (XCDR1), no options
+
+
+def _cdr_string(text, offset):
+    """CDR bytes of a string at ``offset`` (counted from the end of the encapsulation)."""
+    raw = text.encode('utf-8') + b'\x00'
+    pad = (-offset) % 4
+    out = b'\x00' * pad + len(raw).to_bytes(4, 'little') + raw
+    return out, offset + len(out)
+
+
+def _stamps(t_ns, n):
+    t = np.asarray(t_ns)
+    if t.shape != (n,):
+        raise ValueError(f't_ns should be ({n},), one stamp per message, got {t.shape}')
+    if t.dtype.kind not in 'iu':
+        raise TypeError(f't_ns should be integer nanoseconds, got dtype {t.dtype}')
+    sec, nsec = np.divmod(t.astype(np.int64), _NS)
+    if n and (sec.min() < _INT32[0] or sec.max() > _INT32[1]):
+        raise ValueError('t_ns should give seconds within int32')
+    return sec.astype('<i4'), nsec.astype('<u4')
+
+
+def _fill(template, n, t_ns, blocks):
+    """Rows of ``template`` with the stamp and the float64 ``blocks`` ``{offset: (n, k)}``."""
+    rows = np.empty((n, len(template)), dtype=np.uint8)
+    rows[:] = np.frombuffer(template, dtype=np.uint8)
+    sec, nsec = _stamps(t_ns, n)
+    rows[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
+    rows[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
+    for offset, values in blocks.items():
+        k = values.shape[1]
+        rows[:, offset : offset + 8 * k] = (
+            np.ascontiguousarray(values, dtype='<f8').view(np.uint8).reshape(n, 8 * k)
+        )
+    return rows
+
+
+def encode_joint_state_batch(t_ns, names, positions, frame_id=''):
+    """Serialize many ``sensor_msgs/JointState`` with the same names, positions only.
+
+    Parameters
+    ----------
+    t_ns : ndarray (n,) of int
+        Header stamps, nanoseconds.
+    names : sequence of str
+        The joint (channel) names, the same in every message.
+    positions : array_like (n, len(names))
+        Time-major.
+    frame_id : str, optional
+
+    Returns
+    -------
+    ndarray (n, L) of uint8
+        One serialized message per row (little-endian plain CDR, zero padding, exact
+        length: ``velocity`` and ``effort`` empty), as :meth:`msgs_util.BagWriter.write_many`
+        takes them; ``bytes(row)`` is one message.
+
+    Raises
+    ------
+    ValueError
+        If ``positions`` is not ``(n, len(names))``.
+    """
+    names = [str(s) for s in names]
+    pos = np.asarray(positions, dtype=float)
+    p = len(names)
+    if pos.ndim != 2 or pos.shape[1] != p:
+        raise ValueError(f'positions should be (n, {p}), one column per name, got {pos.shape}')
+    body = bytearray(8)  # the stamp, filled per row; offsets from the encapsulation's end
+    body += _cdr_string(frame_id, len(body))[0]
+    body += _sequence_count(p, len(body))
+    for name in names:
+        body += _cdr_string(name, len(body))[0]
+    body += _sequence_count(p, len(body))
+    if p:
+        body += b'\x00' * ((-len(body)) % 8)
+    position_offset = 4 + len(body)
+    body += b'\x00' * (8 * p)
+    for _ in ('velocity', 'effort'):
+        body += _sequence_count(0, len(body))
+    template = _ENCAPSULATION + bytes(body)
+    return _fill(template, pos.shape[0], t_ns, {position_offset: pos} if p else {})
+
+
+def _sequence_count(count, offset):
+    return b'\x00' * ((-offset) % 4) + count.to_bytes(4, 'little')
+
+
+def encode_imu_batch(
+    t_ns,
+    frame_id='',
+    *,
+    orientation=None,
+    orientation_covariance=None,
+    angular_velocity=None,
+    angular_velocity_covariance=None,
+    linear_acceleration=None,
+    linear_acceleration_covariance=None,
+):
+    """Serialize many ``sensor_msgs/Imu`` of one frame: the inverse of :func:`decode_imu_batch`.
+
+    Parameters
+    ----------
+    t_ns : ndarray (n,) of int
+        Header stamps, nanoseconds.
+    frame_id : str, optional
+    orientation, ... : array_like (n, k) or (k,), optional
+        The fields of :class:`ImuBatch` (``k`` = 4, 9 or 3); a 1-D value is the same in
+        every message; a field not given is all zeros.
+
+    Returns
+    -------
+    ndarray (n, L) of uint8
+        One serialized message per row (little-endian plain CDR, zero padding).
+    """
+    t = np.asarray(t_ns)
+    n = t.shape[0] if t.ndim == 1 else -1
+    frame, offset = _cdr_string(frame_id, 8)
+    first = offset + (-offset) % 8
+    template = _ENCAPSULATION + b'\x00' * 8 + frame + b'\x00' * (first - offset)
+    template += b'\x00' * (8 * _IMU_DOUBLES)
+    values = np.zeros((max(n, 0), _IMU_DOUBLES))
+    given = {
+        'orientation': orientation,
+        'orientation_covariance': orientation_covariance,
+        'angular_velocity': angular_velocity,
+        'angular_velocity_covariance': angular_velocity_covariance,
+        'linear_acceleration': linear_acceleration,
+        'linear_acceleration_covariance': linear_acceleration_covariance,
+    }
+    for name, j, k in _IMU_FIELDS:
+        value = given[name]
+        if value is None:
+            continue
+        value = np.asarray(value, dtype=float)
+        if value.shape not in ((k - j,), (n, k - j)):
+            raise ValueError(f'{name} should be ({n}, {k - j}) or ({k - j},), got {value.shape}')
+        values[:, j:k] = value
+    return _fill(template, values.shape[0], t_ns, {4 + first: values})
+
+
+def roll_to_imu_batch(t_ns, angle_rad, rate_rad_s, frame_id='', axis='x'):
+    """Serialize many roll samples as ``sensor_msgs/Imu``: the vectorized :func:`roll_to_imu`.
+
+    Parameters
+    ----------
+    t_ns : ndarray (n,) of int
+    angle_rad : array_like (n,) or None
+        None for the rate-only form (orientation the identity, flagged not provided).
+    rate_rad_s : array_like (n,)
+    frame_id : str, optional
+    axis : {'x', 'y', 'z'}, optional
+
+    Returns
+    -------
+    ndarray (n, L) of uint8
+    """
+    index = _axis(axis)
+    rate = np.asarray(rate_rad_s, dtype=float).reshape(-1)
+    n = rate.size
+    q = np.zeros((n, 4))
+    ocov = np.zeros(9)
+    if angle_rad is None:
+        q[:, 3] = 1.0
+        ocov[0] = -1.0
+    else:
+        half = 0.5 * np.asarray(angle_rad, dtype=float).reshape(-1)
+        if half.size != n:
+            raise ValueError(f'angle_rad should be ({n},) like rate_rad_s, got {half.shape}')
+        q[:, index] = np.sin(half)
+        q[:, 3] = np.cos(half)
+    w = np.zeros((n, 3))
+    w[:, index] = rate
+    lacov = np.zeros(9)
+    lacov[0] = -1.0
+    return encode_imu_batch(
+        t_ns,
+        frame_id,
+        orientation=q,
+        orientation_covariance=ocov,
+        angular_velocity=w,
+        linear_acceleration_covariance=lacov,
+    )

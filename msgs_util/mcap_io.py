@@ -25,16 +25,19 @@ import heapq
 import mmap
 import operator
 import os
+import struct
 import threading
 import time
+import zlib
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import NamedTuple
 
 import mcap
+import numpy as np
 import yaml
 from mcap.data_stream import RecordBuilder
-from mcap.records import Channel, Metadata, Schema, Statistics
+from mcap.records import Channel, Chunk, ChunkIndex, Metadata, Schema, Statistics
 from mcap.writer import CompressionType, IndexType, Writer
 
 from . import _records
@@ -66,6 +69,20 @@ __all__ = [
 BAG_METADATA_VERSION = 9
 _NS = 1_000_000_000
 _LOG_TIME = operator.itemgetter(2)  # of the message tuples of _records.chunk_records
+# A Message record's fixed part: opcode, record length, channel id, sequence, log time,
+# publish time (31 bytes); a MessageIndex record's: opcode, length, channel id, byte count.
+_MESSAGE_HEAD = np.dtype(
+    [
+        ('opcode', 'u1'),
+        ('length', '<u8'),
+        ('channel_id', '<u2'),
+        ('sequence', '<u4'),
+        ('log_time', '<u8'),
+        ('publish_time', '<u8'),
+    ]
+)
+_MESSAGE_RECORD = struct.Struct('<BQHIQQ')
+_INDEX_HEAD = struct.Struct('<BQHI')
 
 
 def _library():
@@ -310,6 +327,7 @@ class BagWriter:
         self._chunk_max_ns = None
         self._last_metadata_ns = time.monotonic_ns()
 
+        self._compression = compression
         self._stream = open(self.mcap_path, 'xb')
         try:
             self._start(compressions[compression])
@@ -331,6 +349,18 @@ class BagWriter:
             enable_crcs=True,
         )
         self._writer.start(profile='ros2', library=_library())
+        # write_many writes its chunks itself and registers them in the writer's summary,
+        # through the writer's private state (mcap-python 1.x); without it, it falls back
+        # on the writer's own add_message
+        try:
+            self._writer_state = {
+                'chunk_indices': self._writer._Writer__chunk_indices,
+                'statistics': self._writer._Writer__statistics,
+            }
+            self._bulk = isinstance(self._writer_state['chunk_indices'], list)
+        except AttributeError:
+            self._writer_state = None
+            self._bulk = False
         self._sync()
         self._write_metadata_yaml(durable=True)
 
@@ -547,6 +577,224 @@ class BagWriter:
                 if time.monotonic_ns() - self._last_metadata_ns >= self._metadata_period_ns:
                     self._write_metadata_yaml(durable=False)
 
+    def write_many(self, batches):
+        """Write many messages at once, in chunks of their own (the fast path of bulk writers).
+
+        Parameters
+        ----------
+        batches : sequence of (topic, log_times_ns, payloads)
+            ``topic`` a topic added with :meth:`add_topic` (or its channel id);
+            ``log_times_ns`` integer nanoseconds, shape ``(n,)``; ``payloads`` the CDR bytes
+            of the ``n`` messages, either a ``(n, L)`` uint8 array (one message per row, as
+            :func:`msgs_util.convert.encode_joint_state_batch` returns them) or a sequence
+            of ``n`` bytes-like objects. Publish times are the log times, sequences 0.
+
+        Returns
+        -------
+        int
+            The number of messages written.
+
+        Raises
+        ------
+        KeyError, TypeError, ValueError
+            As :meth:`write`, or if the shapes do not match; nothing is written then.
+
+        Notes
+        -----
+        The chunk in progress is closed first. The messages of all batches are then cut
+        into chunks spanning at most ``chunk_duration_ns`` of log time and about
+        ``chunk_size`` bytes, as :meth:`write` cuts them. Inside a chunk the messages of
+        one topic lie together, each topic in log-time order; MCAP leaves the order of the
+        records of a chunk free, and readers order them by log time (``BagReader``, the
+        ``mcap`` and ``rosbags`` readers, rosbag2). Each chunk is built with numpy from the
+        rows of the payload arrays, which costs a fraction of a microsecond per message
+        where :meth:`write` costs several.
+        """
+        grouped = {}  # channel id -> [(times, rows)], in order
+        for topic, times, payloads in batches:
+            channel_id = self._channel_ids.get(topic) if isinstance(topic, str) else topic
+            if channel_id not in self._channel_types:
+                raise KeyError(f'no topic {topic!r} in this bag: add it with add_topic first')
+            t = np.asarray(times)
+            if t.ndim != 1:
+                raise ValueError(f'log_times_ns should be (n,), got {t.shape}')
+            if t.size and t.dtype.kind not in 'iu':
+                raise TypeError(f'log_times_ns should be integer nanoseconds, got {t.dtype}')
+            n = t.size
+            if n and t.min() < 0:
+                raise ValueError(f'log_times_ns should be in [0, 2**64) ns, got {t.min()}')
+            if isinstance(payloads, np.ndarray):
+                if payloads.dtype != np.uint8 or payloads.ndim != 2 or payloads.shape[0] != n:
+                    raise ValueError(
+                        f'payloads should be ({n}, L) uint8 rows, got {payloads.dtype} '
+                        f'{payloads.shape}'
+                    )
+                rows = payloads
+            else:
+                rows = [bytes(d) for d in payloads]
+                if len(rows) != n:
+                    raise ValueError(f'payloads should hold {n} messages, got {len(rows)}')
+            if n:
+                grouped.setdefault(channel_id, []).append((t.astype(np.uint64), rows))
+        prepared = [(channel_id, *_joined(parts)) for channel_id, parts in grouped.items()]
+        if not prepared:
+            return 0
+        with self._operation():
+            self._close_chunk()
+            if not self._bulk:
+                for channel_id, t, rows, _ in prepared:
+                    for k in range(t.size):
+                        time_ns = int(t[k])
+                        self._writer.add_message(channel_id, time_ns, bytes(rows[k]), time_ns, 0)
+                        self._count(channel_id, 1, time_ns, time_ns)
+                    self._writer.flush()
+                return sum(p[1].size for p in prepared)
+            return self._write_chunks(prepared)
+
+    def _count(self, channel_id, n, first_ns, last_ns):
+        self._counts[channel_id] += n
+        if self._start_ns is None:
+            self._start_ns, self._end_ns = first_ns, last_ns
+        else:
+            self._start_ns = min(self._start_ns, first_ns)
+            self._end_ns = max(self._end_ns, last_ns)
+
+    def _write_chunks(self, prepared):
+        """Cut ``prepared`` batches into chunks by log time and size, and write them."""
+        times = np.concatenate([p[1] for p in prepared])
+        sizes = np.concatenate([p[3] for p in prepared]) + 31
+        which = np.concatenate([np.full(p[1].size, k) for k, p in enumerate(prepared)])
+        order = np.argsort(times, kind='stable')
+        times, sizes, which = times[order], sizes[order], which[order]
+        cum = np.cumsum(sizes)
+        total = times.size
+        bounds = [0]
+        while bounds[-1] < total:
+            start = bounds[-1]
+            end = total
+            if self._chunk_duration_ns is not None:
+                limit = np.uint64(min(int(times[start]) + self._chunk_duration_ns, 2**64 - 1))
+                end = min(end, int(times.searchsorted(limit, 'left')) + 1)
+            before = int(cum[start - 1]) if start else 0
+            end = min(end, int(cum.searchsorted(before + self._chunk_size, 'left')) + 1)
+            bounds.append(max(end, start + 1))
+        # the ranks of the messages of batch k in the merged order increase, so each chunk
+        # (a range of ranks) takes a contiguous slice of every batch
+        cuts = [np.flatnonzero(which == k).searchsorted(bounds) for k in range(len(prepared))]
+        for c in range(len(bounds) - 1):
+            parts = []
+            for k, (channel_id, t, rows, _) in enumerate(prepared):
+                a, b = int(cuts[k][c]), int(cuts[k][c + 1])
+                if b > a:
+                    parts.append((channel_id, t[a:b], rows[a:b]))
+            self._write_chunk(parts)
+        if time.monotonic_ns() - self._last_metadata_ns >= self._metadata_period_ns:
+            self._write_metadata_yaml(durable=False)
+        return total
+
+    def _write_chunk(self, parts):
+        """Write one chunk of the records of ``parts`` [(channel id, times, rows)], indexed."""
+        records = []
+        indexes = {}
+        offset = 0
+        for channel_id, t, rows in parts:
+            n = t.size
+            if isinstance(rows, np.ndarray):
+                length = rows.shape[1]
+                head = np.empty(n, dtype=_MESSAGE_HEAD)
+                head['opcode'] = 0x05
+                head['length'] = 22 + length
+                head['channel_id'] = channel_id
+                head['sequence'] = 0
+                head['log_time'] = t
+                head['publish_time'] = t
+                block = np.empty((n, 31 + length), dtype=np.uint8)
+                block[:, :31] = head.view(np.uint8).reshape(n, 31)
+                block[:, 31:] = rows
+                records.append(block.tobytes())
+                starts = offset + np.arange(n, dtype=np.uint64) * np.uint64(31 + length)
+                offset += n * (31 + length)
+            else:
+                starts = np.empty(n, dtype=np.uint64)
+                for k, data in enumerate(rows):
+                    starts[k] = offset
+                    records.append(
+                        _MESSAGE_RECORD.pack(
+                            0x05, 22 + len(data), channel_id, 0, int(t[k]), int(t[k])
+                        )
+                    )
+                    records.append(data)
+                    offset += 31 + len(data)
+            indexes[channel_id] = (t, starts)
+            self._count(channel_id, n, int(t[0]), int(t[-1]))
+        data = b''.join(records)
+        first = min(int(p[1][0]) for p in parts)
+        last = max(int(p[1][-1]) for p in parts)
+        if self._compression == 'zstd':
+            import zstandard
+
+            compressed = zstandard.compress(data)
+        elif self._compression == 'lz4':
+            import lz4.frame
+
+            compressed = lz4.frame.compress(data)
+        else:
+            compressed = data
+        builder = RecordBuilder()
+        Chunk(
+            compression='' if self._compression == 'none' else self._compression,
+            data=compressed,
+            message_start_time=first,
+            message_end_time=last,
+            uncompressed_crc=zlib.crc32(data),
+            uncompressed_size=len(data),
+        ).write(builder)
+        chunk_record = builder.end()
+        chunk_start = self._stream.tell()
+        self._stream.write(chunk_record)
+        index_start = chunk_start + len(chunk_record)
+        index_offsets = {}
+        index_records = []
+        position = index_start
+        for channel_id, (t, starts) in indexes.items():
+            pairs = np.empty((t.size, 2), dtype='<u8')
+            pairs[:, 0] = t
+            pairs[:, 1] = starts
+            body = pairs.tobytes()
+            record = _INDEX_HEAD.pack(0x04, 6 + len(body), channel_id, len(body)) + body
+            index_offsets[channel_id] = position
+            position += len(record)
+            index_records.append(record)
+        self._stream.write(b''.join(index_records))
+        summary = self._writer_state
+        summary['chunk_indices'].append(
+            ChunkIndex(
+                message_start_time=first,
+                message_end_time=last,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(chunk_record),
+                message_index_offsets=index_offsets,
+                message_index_length=position - index_start,
+                compression='' if self._compression == 'none' else self._compression,
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
+        stats = summary['statistics']
+        n_all = sum(p[1].size for p in parts)
+        if stats.message_count == 0:
+            stats.message_start_time = first
+        else:
+            stats.message_start_time = min(stats.message_start_time, first)
+        stats.message_end_time = max(stats.message_end_time, last)
+        for channel_id, t, _ in parts:
+            stats.channel_message_counts[channel_id] += t.size
+        stats.message_count += n_all
+        stats.chunk_count += 1
+        self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+
     def flush(self):
         """Close the chunk in progress and make everything written so far durable.
 
@@ -630,6 +878,25 @@ class BagWriter:
                 os.fsync(out.fileno())
         os.replace(tmp, self.path / 'metadata.yaml')
         self._last_metadata_ns = time.monotonic_ns()
+
+
+def _joined(parts):
+    """(times, rows, sizes) of the batches ``parts`` [(times, rows)] of one channel, sorted."""
+    arrays = all(isinstance(r, np.ndarray) for _, r in parts)
+    if arrays and len({r.shape[1] for _, r in parts}) == 1:
+        rows = np.ascontiguousarray(
+            parts[0][1] if len(parts) == 1 else np.concatenate([r for _, r in parts])
+        )
+        sizes = np.full(rows.shape[0], rows.shape[1], dtype=np.int64)
+    else:
+        rows = [bytes(x) for _, r in parts for x in r]
+        sizes = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
+    t = parts[0][0] if len(parts) == 1 else np.concatenate([p[0] for p in parts])
+    if np.any(t[1:] < t[:-1]):
+        order = np.argsort(t, kind='stable')
+        t, sizes = t[order], sizes[order]
+        rows = rows[order] if isinstance(rows, np.ndarray) else [rows[i] for i in order]
+    return t, rows, sizes
 
 
 class _Operation:

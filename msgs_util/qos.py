@@ -23,6 +23,7 @@ __all__ = [
     'dump_qos_profiles',
     'load_qos_profiles',
     'qos_profile_dict',
+    'rclpy_qos_profile',
 ]
 
 #: ``RMW_DURATION_INFINITE`` as rosbag2 writes it (what Jazzy's middlewares report).
@@ -214,3 +215,42 @@ def load_qos_profiles(value):
     if not isinstance(value, list):
         raise ValueError(f'offered_qos_profiles should be a YAML sequence, got {value!r}')
     return [qos_profile_dict(p) for p in value]
+
+
+def rclpy_qos_profile(profile):
+    """Return an ``rclpy.qos.QoSProfile`` of a recorded profile (the inverse of
+    :func:`qos_profile_dict`), for a player that offers what the recorder saw.
+
+    Parameters
+    ----------
+    profile : dict
+        A profile as :func:`load_qos_profiles` returns them.
+
+    Returns
+    -------
+    rclpy.qos.QoSProfile
+        Durations equal to :data:`DURATION_INFINITE` or :data:`DURATION_UNSPECIFIED` become
+        rclpy's defaults (unspecified), as ``ros2 bag play`` does with them.
+    """
+    from rclpy.duration import Duration
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
+    p = qos_profile_dict(profile)
+    kwargs = {
+        'history': HistoryPolicy.get_from_short_key(p['history']),
+        'depth': max(1, p['depth']),
+        'reliability': ReliabilityPolicy.get_from_short_key(p['reliability']),
+        'durability': DurabilityPolicy.get_from_short_key(p['durability']),
+        'liveliness': LivelinessPolicy.get_from_short_key(p['liveliness']),
+        'avoid_ros_namespace_conventions': p['avoid_ros_namespace_conventions'],
+    }
+    for key in _DURATIONS:
+        if p[key] not in (DURATION_INFINITE, DURATION_UNSPECIFIED):
+            kwargs[key] = Duration(seconds=p[key]['sec'], nanoseconds=p[key]['nsec'])
+    return QoSProfile(**kwargs)

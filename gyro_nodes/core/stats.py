@@ -192,7 +192,7 @@ class SampleGate:
         self.counts[reason] += 1
         return reason
 
-    def check_block(self, t_ns, values):
+    def check_block(self, t_ns, values, return_lost=False):
         """Decide on a block of samples, exactly as :meth:`check` called on each in turn.
 
         Parameters
@@ -201,6 +201,9 @@ class SampleGate:
             Stamps, integer nanoseconds.
         values : ndarray (N,) or (N, k)
             Values, time-major.
+        return_lost : bool, optional
+            Also return the samples missing before each sample (what :meth:`check` adds to
+            :attr:`missed` for it).
 
         Returns
         -------
@@ -209,6 +212,9 @@ class SampleGate:
         reasons : ndarray (N,) of int8
             Decision codes, indices into :data:`REASONS`
             (``np.asarray(REASONS)[reasons]`` gives the names).
+        lost : ndarray (N,) of int64
+            Only with ``return_lost``: samples lost inside the step before each ``'ok'``
+            sample (0 elsewhere, and always 0 without ``expected_dt_s``).
 
         Raises
         ------
@@ -233,7 +239,8 @@ class SampleGate:
             raise ValueError(f'values should be ({N},) or ({N}, k), got {v.shape}')
         codes = np.full(N, _NONFINITE, dtype=np.int8)
         if N == 0:
-            return codes.astype(bool), codes
+            out = (codes.astype(bool), codes)
+            return out + (np.zeros(0, dtype=np.int64),) if return_lost else out
         start = _NO_STAMP if self._last is None else self._last
         stamps = np.where(finite, t, _NO_STAMP)
         run = np.maximum.accumulate(stamps)
@@ -248,14 +255,16 @@ class SampleGate:
         codes[judged & (step == 0)] = _DUPLICATE
         codes[judged & (step > self._max_gap_ns)] = _GAP
         ok = codes == _OK
+        lost = np.zeros(N, dtype=np.int64)
         if self._dt_ns:
-            lost = (step[ok & has_prev] + self._dt_ns // 2) // self._dt_ns - 1
-            self.missed += int(lost[lost > 0].sum())
+            stepped = ok & has_prev
+            lost[stepped] = np.maximum((step[stepped] + self._dt_ns // 2) // self._dt_ns - 1, 0)
+            self.missed += int(lost.sum())
         last = int(max(run[-1], start))
         self._last = None if last == _NO_STAMP else last
         for code, count in enumerate(np.bincount(codes, minlength=len(REASONS))):
             self.counts[REASONS[code]] += int(count)
-        return ok, codes
+        return (ok, codes, lost) if return_lost else (ok, codes)
 
 
 # --------------------------------------------------------------------------------------------

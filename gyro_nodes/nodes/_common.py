@@ -1,0 +1,130 @@
+"""What the nodes share: topic names, QoS profiles, the ``roll/params`` record, ``main``.
+
+``roll/params`` (``std_msgs/String``, reliable, transient local, depth 1) carries one JSON
+object, re-published whenever the roll changes::
+
+    {"form": "angle", "variance": 0.03, "mu": 0.1, "lam": 0.7937, "nu": 0.8,
+     "std": 0.1732, "sigma_w": 0.2191,                 # random forms (derived: std, sigma_w)
+     "amplitude": ..., "omega": ..., "phase": ..., "period_s": ...,     # harmonic form
+     "rate_hz": 100.0, "dt_s": 0.01, "seed": 12345, "epoch": 0, "t0_ns": 1700000000000000000,
+     "frame_id": "base_link", "realtime": true, "node": "/roll_generator"}
+
+The roll keys are the names of MODELS.md section 4 (``lam`` and ``nu`` are both given,
+resolved); ``epoch`` counts the streams the generator has started (a new one on every
+parameter change, first sample at ``t0_ns``); ``seed`` is the seed actually used.
+"""
+
+import sys
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from gyro_nodes import pipeline as _pipeline
+
+__all__ = [
+    'ROLL_IMU',
+    'ROLL_PARAMS',
+    'QOS_DATA',
+    'QOS_LATCHED',
+    'QOS_CLOCK',
+    'RollInfo',
+    'roll_info_json',
+    'parse_roll_info',
+    'run',
+    'default_executor',
+]
+
+ROLL_IMU = 'roll/imu'
+ROLL_PARAMS = 'roll/params'
+
+#: Data topics: reliable, keep last 1000 (10 s at 100 Hz of slack for a busy subscriber).
+QOS_DATA = QoSProfile(
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: Latched records (``roll/params``): the last one reaches late subscribers.
+QOS_LATCHED = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: ``/clock``, as rclcpp's ClockQoS (rclpy's time source subscribes best effort, depth 1).
+QOS_CLOCK = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    history=HistoryPolicy.KEEP_LAST,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+# the roll/params record: one truth with the offline replay
+RollInfo = _pipeline.RollInfo
+roll_info_json = _pipeline.roll_info_json
+parse_roll_info = _pipeline.parse_roll_info
+
+
+def run(node_factory, args=None, executor_factory=None):
+    """``main`` of every executable: init, build, spin, shut down; returns the exit code.
+
+    A node that refuses its parameters at start-up raises: the message (which names the
+    parameter) is logged as fatal and the exit code is 1.
+    """
+    import rclpy
+    from rclpy.exceptions import (
+        InvalidParameterTypeException,
+        InvalidParameterValueException,
+        ParameterException,
+    )
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.task import Future
+
+    from gyro_nodes.core.errors import ParameterError
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = node_factory()
+        except (
+            ParameterError,
+            ParameterException,
+            InvalidParameterTypeException,
+            InvalidParameterValueException,
+            ValueError,
+        ) as e:
+            rclpy.logging.get_logger('gyro_nodes').fatal(f'refused parameters: {e}')
+            print(f'error: {e}', file=sys.stderr)
+            return 1
+        executor = executor_factory() if executor_factory else default_executor()
+        try:
+            executor.add_node(node)
+            # rclpy.spin(node, executor) would call spin_once() without a timeout, which
+            # rclpy 7.1.6's EventsExecutor never returns from: spin in slices instead
+            never = Future()
+            while rclpy.ok():
+                executor.spin_until_future_complete(never, timeout_sec=0.5)
+        finally:
+            executor.shutdown()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def default_executor(context=None):
+    """The executor of the executables: the EventsExecutor, or with the environment variable
+    ``GYRO_NODES_EXECUTOR=single`` the SingleThreadedExecutor."""
+    import os
+
+    if os.environ.get('GYRO_NODES_EXECUTOR', 'events') == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)

@@ -1,0 +1,390 @@
+"""``gyro-errors demo``: the whole suite on two simulated ships, in one process.
+
+The two papers assume different rolls, so the demo runs two roll generators in their own
+namespaces, each feeding the instruments of its paper:
+
+- ``rivkin/``: Rivkin's rate-form roll (``variance = 22.1e-4``, ``mu = 0.1``, ``lam = 0.8``)
+  and the gyrotachometer;
+- ``roitenberg/``: Roitenberg's angle-form roll (``variance = 0.03``, ``mu = 0.1``,
+  ``nu = 0.8``), the gyrostabilizer, the gyro-pendulum (with the paper's rounded
+  ``a_H = 0.006``, so that its printed numbers apply) and the gyrocompass;
+
+and one error estimator on all five outputs. Unless ``--realtime``, the generators are
+drivers (``realtime: false``): ``roitenberg/roll_generator`` publishes ``/clock``, the
+estimator runs on it (``use_sim_time``), and the roll goes as fast as the EventsExecutor
+takes it. At the end a table gives, per channel, the empirical std with its 95 % interval,
+the theory, the paper's printed value where there is one, and their ratio.
+
+``config/demo.yaml`` holds the same parameters for the separate executables.
+
+This module imports rclpy only when the demo runs.
+"""
+
+import math
+import sys
+import time
+
+__all__ = ['configure', 'run_demo', 'demo_specs', 'PAPER', 'DEFAULT_DURATION_S', 'DEFAULT_RATE_HZ']
+
+DEFAULT_DURATION_S = 3600.0
+DEFAULT_RATE_HZ = 20.0
+
+#: Printed values of the papers (``gyro-errors reproduce``): channel -> (std, source).
+PAPER = {
+    'rivkin/gyrotachometer/error': (3.913e-4, 'Rivkin 1989, sigma_e (rate-form roll)'),
+    'roitenberg/gyrostabilizer/alpha': (7.664e-4, 'Roitenberg 1960, sigma_alpha = 2.63 arcmin'),
+    'roitenberg/gyropendulum/alpha': (
+        2.089e-5,
+        'Roitenberg 1960, sigma_alpha = 4.3 arcsec (a_H = 0.006)',
+    ),
+}
+
+#: Start-up left out of the statistics: the rate-form path reconstructs the roll with the
+#: cubic through the last four samples, which needs three samples of history, and its first
+#: output is not yet the error (see the report on SampledSimulation's first sample).
+SETTLE_S = 5.0
+
+RIVKIN_ROLL = {'form': 'rate', 'variance': 22.1e-4, 'mu': 0.1, 'lam': 0.8, 'nu': math.nan}
+ROITENBERG_ROLL = {'form': 'angle', 'variance': 0.03, 'mu': 0.1, 'nu': 0.8, 'lam': math.nan}
+
+
+def demo_specs(rate_hz=DEFAULT_RATE_HZ, seed=1, duration_s=DEFAULT_DURATION_S, realtime=False):
+    """The demo's nodes as :class:`gyro_nodes.nodes.suite.NodeSpec` (the ones of demo.yaml)."""
+    from .suite import NodeSpec
+
+    gen = {'rate_hz': float(rate_hz), 'realtime': bool(realtime), 'duration_s': float(duration_s)}
+    sim = {} if realtime else {'use_sim_time': True}
+    return [
+        NodeSpec(
+            'roll_generator', namespace='rivkin', params={**RIVKIN_ROLL, **gen, 'seed': int(seed)}
+        ),
+        NodeSpec('gyrotachometer', namespace='rivkin'),
+        NodeSpec(
+            'roll_generator',
+            namespace='roitenberg',
+            params={
+                **ROITENBERG_ROLL,
+                **gen,
+                'seed': int(seed) + 1,
+                'publish_clock': not realtime,
+                'clock_hz': 10.0,
+            },
+        ),
+        NodeSpec('gyrostabilizer', namespace='roitenberg'),
+        NodeSpec('gyropendulum', namespace='roitenberg', params={'a_H': 0.006}),
+        NodeSpec('gyrocompass', namespace='roitenberg'),
+        NodeSpec(
+            'error_estimator',
+            params={
+                'inputs': [
+                    'rivkin/gyrotachometer/output',
+                    'roitenberg/gyrostabilizer/output',
+                    'roitenberg/gyropendulum/output',
+                    'roitenberg/gyrocompass/output',
+                ],
+                'publish_hz': 1.0,
+                'window_s': 600.0,
+                'settle_s': SETTLE_S,
+                **sim,
+            },
+        ),
+    ]
+
+
+def configure(parser):
+    """Add the demo's arguments to ``parser``."""
+    parser.add_argument(
+        '--duration',
+        type=float,
+        default=DEFAULT_DURATION_S,
+        metavar='SIM_SECONDS',
+        help=f'roll time to simulate, s (default {DEFAULT_DURATION_S:g}: '
+        'about a minute on one core)',
+    )
+    parser.add_argument(
+        '--rate',
+        type=float,
+        default=DEFAULT_RATE_HZ,
+        metavar='HZ',
+        help=f'roll sample rate, Hz (default {DEFAULT_RATE_HZ:g})',
+    )
+    parser.add_argument(
+        '--seed',
+        type=int,
+        default=1,
+        help='seed of the rivkin roll (the roitenberg roll uses SEED + 1; default 1)',
+    )
+    parser.add_argument(
+        '--out',
+        metavar='BAG_DIR',
+        help='record every topic the suite publishes into this rosbag2 (MCAP) directory',
+    )
+    parser.add_argument(
+        '--realtime',
+        action='store_true',
+        help='run the roll in real time (wall clock) instead of as fast as '
+        'possible on simulated time',
+    )
+
+
+def add_demo_parser(subparsers):
+    """Register ``demo`` on an argparse subparsers object (for a CLI without a table)."""
+    p = subparsers.add_parser('demo', help='the node suite on two simulated ships')
+    configure(p)
+    p.set_defaults(func=run_demo)
+    return p
+
+
+# ------------------------------------------------------------------------------------------
+class _Progress:
+    def __init__(self, total_s, stream=None):
+        self.total = total_s
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = self.stream.isatty()
+        self.t0 = time.monotonic()
+        self._last_tenth = -1
+
+    def show(self, done_s, final=False):
+        frac = min(1.0, done_s / self.total) if self.total > 0 else 1.0
+        wall = time.monotonic() - self.t0
+        speed = done_s / wall if wall > 0 else 0.0
+        eta = (self.total - done_s) / speed if speed > 0 else float('inf')
+        width = 30
+        bar = '#' * int(frac * width) + '-' * (width - int(frac * width))
+        eta_text = f'{eta:4.0f} s' if math.isfinite(eta) else '   ? s'
+        line = (
+            f'[{bar}] {100 * frac:5.1f} %  {done_s:8.0f} / {self.total:.0f} s roll  '
+            f'x{speed:6.1f} real time  ETA {eta_text}'
+        )
+        if self.tty:
+            self.stream.write('\r' + line + ('\n' if final else ''))
+            self.stream.flush()
+        elif final or int(frac * 10) > self._last_tenth:
+            self._last_tenth = int(frac * 10)
+            self.stream.write(line + '\n')
+            self.stream.flush()
+
+
+def _fmt(x, digits=4):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return '-'
+    return f'{x:.{digits}g}'
+
+
+def _table(summaries):
+    """Lines of the result table."""
+    rows = []
+    for name, d in summaries.items():
+        std = d['std']
+        lo, hi = d['ci95_variance_low'], d['ci95_variance_high']
+        if math.isnan(lo):
+            ci = f'(needs 10 batches of {d["batch_s"]:.0f} s, has {d["batches"]})'
+            inside = '-'
+        else:
+            ci = f'[{_fmt(math.sqrt(lo))}, {_fmt(math.sqrt(hi))}]'
+            t = d['theory_variance']
+            inside = '-' if math.isnan(t) else ('yes' if lo <= t <= hi else 'NO')
+        paper = PAPER.get(name, (None, ''))[0]
+        ratio = std / paper if paper and not math.isnan(std) else math.nan
+        mean_ci = '-'
+        if not math.isnan(d['ci95_mean_low']):
+            mean_ci = f'[{_fmt(d["ci95_mean_low"])}, {_fmt(d["ci95_mean_high"])}]'
+        rows.append(
+            [
+                name,
+                str(d['samples']),
+                str(d['rejected']),
+                _fmt(std),
+                ci,
+                _fmt(d['theory_std']),
+                inside,
+                _fmt(d['std_ratio'], 3),
+                _fmt(paper),
+                _fmt(ratio, 3),
+                _fmt(d['mean']),
+                mean_ci,
+                _fmt(d['theory_mean']),
+            ]
+        )
+    head = [
+        'channel',
+        'samples',
+        'rejected',
+        'std',
+        'std 95% CI',
+        'theory std',
+        'theory in CI',
+        'std/theory',
+        'paper',
+        'std/paper',
+        'mean',
+        'mean 95% CI',
+        'theory mean',
+    ]
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
+    line = '  '.join(h.ljust(w) for h, w in zip(head, widths))
+    out = [line, '-' * len(line)]
+    out += ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    notes = [f'paper: {n}: {src}' for n, (_, src) in PAPER.items()]
+    return out + [''] + notes
+
+
+class _Recorder:
+    """Records the suite's topics (raw CDR) into a bag with msgs_util.BagWriter."""
+
+    _STAMPED = {
+        'sensor_msgs/msg/Imu',
+        'sensor_msgs/msg/JointState',
+        'diagnostic_msgs/msg/DiagnosticArray',
+        'rosgraph_msgs/msg/Clock',
+    }
+
+    def __init__(self, node, path, topics):
+        from msgs_util import BagWriter
+        from msgs_util.schema import message_class
+
+        self.node = node
+        self.bag = BagWriter(path, chunk_duration_ns=10_000_000_000, fsync=False)
+        self.count = 0
+        self._last_ns = None
+        for topic, type_name, qos in topics:
+            self.bag.add_topic(topic, type_name, [qos])
+            stamped = type_name in self._STAMPED
+            node.create_subscription(
+                message_class(type_name),
+                topic,
+                lambda raw, t=topic, s=stamped: self._write(t, raw, s),
+                qos,
+                raw=True,
+            )
+
+    def _write(self, topic, raw, stamped):
+        # log time: the header stamp where there is one (roll time), else the last stamp seen
+        # (roll time runs faster than the wall clock), else the wall clock (the roll's grid
+        # starts on it)
+        if stamped:
+            sec = int.from_bytes(raw[4:8], 'little', signed=True)
+            nsec = int.from_bytes(raw[8:12], 'little')
+            t_ns = sec * 1_000_000_000 + nsec
+            self._last_ns = max(self._last_ns or 0, t_ns)
+        else:
+            t_ns = self._last_ns if self._last_ns is not None else time.time_ns()
+        self.bag.write(topic, bytes(raw), max(t_ns, 0))
+        self.count += 1
+
+    def close(self):
+        self.bag.close()
+
+
+def _bag_topics(nodes):
+    from rclpy.qos import QoSProfile
+
+    from ._common import QOS_CLOCK, QOS_DATA, QOS_LATCHED
+
+    out = [
+        ('/clock', 'rosgraph_msgs/msg/Clock', QOS_CLOCK),
+        ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', QoSProfile(depth=10)),
+    ]
+    for node in nodes:
+        ns = node.get_namespace().rstrip('/')
+        kind = type(node).__name__
+        if kind == 'RollGeneratorNode':
+            out += [
+                (f'{ns}/roll/imu', 'sensor_msgs/msg/Imu', QOS_DATA),
+                (f'{ns}/roll/params', 'std_msgs/msg/String', QOS_LATCHED),
+            ]
+        elif kind == 'InstrumentNode':
+            out.append((f'{ns}/{node.get_name()}/output', 'sensor_msgs/msg/JointState', QOS_DATA))
+            if node.model == 'gyrotachometer':
+                out.append((f'{ns}/{node.get_name()}/imu', 'sensor_msgs/msg/Imu', QOS_DATA))
+        elif kind == 'ErrorEstimatorNode':
+            for inp in node.inputs.values():
+                for ch in inp.channels or ():
+                    out.append(
+                        (
+                            f'{ns}/estimator/{inp.label}/{ch}',
+                            'std_msgs/msg/Float64MultiArray',
+                            QoSProfile(depth=10),
+                        )
+                    )
+    return out
+
+
+def run_demo(args):
+    """Run the demo; returns the exit code (0, or 1 if a theory is outside its interval)."""
+    import os
+
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    import rclpy
+    from rclpy.context import Context
+
+    from gyro_nodes.core.errors import ParameterError
+
+    from .suite import InProcessSuite
+
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ParameterError('duration', args.duration, 'must be a finite number > 0')
+    if not (math.isfinite(args.rate) and args.rate > 0):
+        raise ParameterError('rate', args.rate, 'must be a finite number > 0')
+    context = Context()
+    rclpy.init(context=context, args=[])
+    suite = None
+    recorder = None
+    try:
+        suite = InProcessSuite(
+            demo_specs(args.rate, args.seed, args.duration, args.realtime),
+            context,
+            sim_time=not args.realtime,
+        )
+        # the estimator learns its instruments' models over services: wait for that
+        # before the roll starts, so that every sample goes to a statistic with its theory
+        if not suite.wait_ready(30.0):
+            print('warning: the estimator has no theory yet, starting anyway', file=sys.stderr)
+        if args.out:
+            try:
+                recorder = _Recorder(suite.helper, args.out, _bag_topics(suite.nodes))
+            except ImportError:
+                print(
+                    'bag logging is not available (msgs_util.BagWriter missing)', file=sys.stderr
+                )
+        progress = _Progress(args.duration)
+        gens = suite.generators
+
+        def tick():
+            progress.show(min(g.published for g in gens) / args.rate)
+
+        suite.run(on_tick=tick)
+        progress.show(min(g.published for g in gens) / args.rate, final=True)
+        est = suite.estimators[0]
+        est.publish_now()
+        summaries = est.summaries()
+    finally:
+        if suite is not None:
+            suite.close()
+        if recorder is not None:
+            recorder.close()
+        rclpy.try_shutdown(context=context)
+    print('\n'.join(_table(summaries)))
+    if recorder is not None:
+        print(f'\nbag: {args.out} ({recorder.count} messages)')
+    bad = [
+        n
+        for n, d in summaries.items()
+        if not math.isnan(d['ci95_variance_low'])
+        and not math.isnan(d['theory_variance'])
+        and not d['ci95_variance_low'] <= d['theory_variance'] <= d['ci95_variance_high']
+    ]
+    return 1 if bad else 0
+
+
+def main(argv=None):
+    """``python -m gyro_nodes.nodes.demo``."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog='gyro-errors demo', description=__doc__.split('\n')[0])
+    configure(p)
+    return run_demo(p.parse_args(argv))
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

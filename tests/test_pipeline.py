@@ -1,0 +1,248 @@
+"""The per-sample logic of the instrument and estimator nodes, without ROS (gyro_nodes.pipeline).
+
+A block of samples must give what the same samples give one at a time: the same decisions,
+counts and restarts, bitwise the same instrument outputs (the recursion does not depend on
+how its input is cut), and the same statistics to rounding.
+"""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gyro_nodes.core.errors import ParameterError
+from gyro_nodes.core.instruments import make_instrument
+from gyro_nodes.core.roll import RollGenerator, RollProcess
+from gyro_nodes.core.simulate import SampledSimulation
+from gyro_nodes.pipeline import (
+    INSTRUMENT_COUNTS,
+    EstimatorInput,
+    EstimatorPipeline,
+    InstrumentPipeline,
+    RollInfo,
+    parse_roll_info,
+    roll_info_json,
+)
+
+T0 = 1_700_000_000_000_000_000
+
+
+def test_importing_the_pipeline_does_not_import_rclpy():
+    code = ('import sys, gyro_nodes.pipeline, gyro_nodes.replay; '
+            "print(sorted(m for m in sys.modules if 'rclpy' in m))")
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == '[]'
+
+
+def _roll_samples(form, n, dt, seed):
+    roll = RollProcess.from_params(form=form)
+    _, x = RollGenerator(roll, dt, np.random.default_rng(seed)).next(n)
+    t = T0 + np.arange(n, dtype=np.int64) * int(round(dt * 1e9))
+    if form == 'rate':
+        return roll, t, None, x[:, 0].copy()
+    return roll, t, x[:, 0].copy(), x[:, 1].copy()
+
+
+def _corrupt(t, a, r, dt_ns):
+    """A gap, a lost sample, non-finite values, a duplicate and an out-of-order stamp."""
+    t = t.copy()
+    t[1000:] += 10_000_000_000
+    t[2000:] += dt_ns
+    if a is not None:
+        a = a.copy()
+        a[500] = math.nan
+    r = r.copy()
+    r[600] = math.inf
+    t[700] = t[699]
+    t[800] = t[799] - 5
+    return t, a, r
+
+
+def _one_by_one(pipe, t, a, r, rate_only=None):
+    out = []
+    for i in range(t.size):
+        angle = None if a is None or (rate_only is not None and rate_only[i]) else float(a[i])
+        pipe.process_sample(int(t[i]), angle, float(r[i]), lambda t_ns, tag, y: out.append(
+            (tag, y)), i)
+    idx = np.array([o[0] for o in out], dtype=np.int64)
+    return idx, np.array([o[1] for o in out]).reshape(len(out), -1)
+
+
+def _by_blocks(pipe, t, a, r, size, rate_only=None):
+    idx, ys = [], []
+    for s in range(0, t.size, size):
+        k, y = pipe.process_block(t[s:s + size], r[s:s + size],
+                                  None if a is None else a[s:s + size],
+                                  None if rate_only is None else rate_only[s:s + size])
+        idx.append(k + s)
+        ys.append(y)
+    return np.concatenate(idx), np.concatenate(ys)
+
+
+CASES = [('gyrostabilizer', 'angle'), ('gyropendulum', 'harmonic'), ('gyrocompass', 'angle'),
+         ('gyrotachometer', 'rate'), ('gyrotachometer', 'angle')]
+
+
+@pytest.mark.parametrize('model,form', CASES)
+@pytest.mark.parametrize('with_roll', [True, False], ids=['roll_params', 'stamps'])
+def test_instrument_blocks_equal_samples_bitwise(model, form, with_roll):
+    dt = 0.02
+    roll, t, a, r = _roll_samples(form, 3000, dt, seed=3)
+    t, a, r = _corrupt(t, a, r, int(dt * 1e9))
+    inst = make_instrument(model)
+    one, blk = InstrumentPipeline(inst, 0.5), InstrumentPipeline(inst, 0.5)
+    if with_roll:
+        one.set_roll(roll, dt)
+        blk.set_roll(roll, dt)
+    i1, y1 = _one_by_one(one, t, a, r)
+    i2, y2 = _by_blocks(blk, t, a, r, 700)
+    assert one.counts == blk.counts
+    c = one.counts
+    assert (c['gap'], c['duplicate'], c['out_of_order']) == (1, 1, 1)
+    assert c['nonfinite'] == (1 if form == 'rate' else 2)
+    assert c['processed'] + c['nonfinite'] + 3 == c['received'] == 3000
+    assert c['restarts'] == c['missed'] + c['gap'] and c['missed'] >= 1
+    np.testing.assert_array_equal(i1, i2)
+    np.testing.assert_array_equal(y1, y2)                 # bitwise
+
+
+def test_instrument_equals_the_core_simulation_on_each_run():
+    dt = 0.05
+    roll, t, a, r = _roll_samples('angle', 600, dt, seed=5)
+    t = t.copy()
+    t[300:] += 5_000_000_000                               # a gap: sample 300 is skipped
+    inst = make_instrument('gyrostabilizer')
+    pipe = InstrumentPipeline(inst, 1.0)
+    pipe.set_roll(roll, dt)
+    idx, y = pipe.process_block(t, r, a)
+    expected = []
+    for run in (range(0, 300), range(301, 600)):
+        sim = SampledSimulation(inst, dt, base='angle', roll=roll)
+        expected.append(sim.process(a[list(run)], r[list(run)]))
+    np.testing.assert_array_equal(idx, np.r_[0:300, 301:600])
+    np.testing.assert_allclose(y, np.vstack(expected), rtol=0, atol=1e-12)
+    assert pipe.counts['restarts'] == 1 and pipe.counts['gap'] == 1
+
+
+def test_mixed_rate_only_samples_switch_the_base():
+    dt = 0.02
+    roll, t, a, r = _roll_samples('angle', 400, dt, seed=1)
+    only = np.zeros(400, dtype=bool)
+    only[150:250] = True                      # orientation not provided for a while
+    inst = make_instrument('gyrotachometer')
+    one, blk = InstrumentPipeline(inst), InstrumentPipeline(inst)
+    for p in (one, blk):
+        p.set_roll(roll, dt)
+    i1, y1 = _one_by_one(one, t, a, r, only)
+    i2, y2 = _by_blocks(blk, t, a, r, 128, only)
+    assert one.counts == blk.counts and one.counts['restarts'] == 2
+    np.testing.assert_array_equal(i1, i2)
+    np.testing.assert_array_equal(y1, y2)
+
+
+def test_angle_driven_model_under_rate_roll_is_unsupported():
+    roll, t, a, r = _roll_samples('rate', 50, 0.02, seed=1)
+    pipe = InstrumentPipeline(make_instrument('gyrostabilizer'))
+    pipe.set_roll(roll, 0.02)
+    idx, y = pipe.process_block(t, r)
+    assert idx.size == 0 and y.shape == (0, 2)
+    assert pipe.counts['unsupported'] == 50 and 'angle' in pipe.unsupported_reason
+
+
+def test_instrument_refusals():
+    inst = make_instrument('gyrostabilizer')
+    with pytest.raises(ParameterError, match='max_gap_s'):
+        InstrumentPipeline(inst, 0.0)
+    with pytest.raises(ParameterError, match='max_gap_s'):
+        InstrumentPipeline.validate(inst, math.inf)
+    with pytest.raises(ParameterError, match='zeta'):
+        InstrumentPipeline.validate(make_instrument('gyrocompass', {'zeta': 0.0}), 1.0)
+    pipe = InstrumentPipeline(inst)
+    with pytest.raises(ValueError, match='t_ns should be'):
+        pipe.process_block(np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match=r'rate should be \(3,\)'):
+        pipe.process_block(np.zeros(3, dtype=np.int64), np.zeros(2))
+    assert set(pipe.counts) == set(INSTRUMENT_COUNTS)
+
+
+def _outputs(n=40_000, dt=0.05, seed=3):
+    roll = RollProcess.from_params(form='angle')
+    _, x = RollGenerator(roll, dt, np.random.default_rng(seed)).next(n)
+    t = T0 + np.arange(n, dtype=np.int64) * int(dt * 1e9)
+    pipe = InstrumentPipeline(make_instrument('gyrostabilizer'))
+    pipe.set_roll(roll, dt)
+    idx, y = pipe.process_block(t, x[:, 1], x[:, 0])
+    return RollInfo(roll, 1 / dt, dt, 0, T0, {}), t[idx], y
+
+
+def _assert_summaries_close(a, b, rel=1e-12):
+    assert a.keys() == b.keys()
+    for name in a:
+        for key, v in a[name].items():
+            w = b[name][key]
+            if isinstance(v, float) and math.isnan(v):
+                assert math.isnan(w), (name, key)
+            elif isinstance(v, float):
+                scale = abs(v) if 'mean' not in key else max(abs(v), a[name]['std'])
+                assert abs(v - w) <= rel * scale, (name, key, v, w)
+            else:
+                assert v == w, (name, key, v, w)
+
+
+def test_estimator_blocks_equal_samples():
+    info, t, y = _outputs()
+    t = t.copy()
+    y = y.copy()
+    t[20_000:] += 10_000_000_000
+    y[500, 1] = math.nan
+    t[700] = t[699]
+    one, blk = (EstimatorInput('g', '/g', settle_s=5.0) for _ in range(2))
+    for e in (one, blk):
+        e.set_model('gyrostabilizer', {})
+        e.set_roll(info)
+    for k in range(t.size):
+        one.process_sample(int(t[k]), tuple(y[k].tolist()))
+    cuts = [0, 1, 50, 3000, 20_000, 20_001, 25_000, t.size]
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        blk.process_block(t[a:b], y[a:b])
+    assert one.counts == blk.counts
+    assert (one.restarts, one.counts['gap'], one.counts['nonfinite'],
+            one.counts['duplicate']) == (1, 1, 1, 1)
+    assert one.counts['settling'] == 2 * 100 - 1    # 5 s at 20 Hz after each start
+    _assert_summaries_close(one.summaries([]), blk.summaries([]))
+
+
+def test_estimator_pipeline_summaries_and_statuses():
+    info, t, y = _outputs(4000)
+    est = EstimatorPipeline(limits=['g/alpha: warn_std=1.0e-9'])
+    inp = est.add_input('g', '/ship/g')
+    inp.set_model('gyrostabilizer', {})
+    inp.set_roll(info)
+    inp.process_block(t, y)
+    s = est.summaries()
+    assert list(s) == ['g/alpha', 'g/beta']
+    assert s['g/alpha']['samples'] == 4000 and s['g/alpha']['level'] == 1
+    assert s['g/beta']['theory_std'] == pytest.approx(inp.theory['beta']['std'])
+    statuses = est.statuses(s)
+    assert [st[0] for st in statuses] == ['g/alpha', 'g/beta']
+    name, level, message, hw, values = statuses[0]
+    assert (level, hw) == (1, '/ship/g') and 'warn_std' in message
+    assert 'level' not in values and values['samples'] == 4000
+    with pytest.raises(ValueError, match='there already'):
+        est.add_input('g')
+    with pytest.raises(ParameterError, match='limits'):
+        EstimatorPipeline(limits=['nonsense'])
+    with pytest.raises(ValueError, match=r'one column per channel'):
+        inp.process_block(t[:3], y[:3, :1])
+
+
+def test_roll_params_round_trip():
+    roll = RollProcess.from_params(form='rate', variance=22.1e-4, lam=0.8)
+    info = parse_roll_info(roll_info_json(roll, 50.0, 7, 2, T0, 'base', False, '/g'))
+    assert info.roll == roll and info.dt_s == 0.02 and info.epoch == 2 and info.t0_ns == T0
+    assert info.base == 'rate' and info.record['seed'] == 7
+    with pytest.raises(ValueError, match='unknown form'):
+        parse_roll_info('{"form": "square"}')
