@@ -18,4 +18,4 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 AMENT_PREFIX_PATH=$("$venv/bin/python" -c 'import sys; print(sys.prefix)')
 export AMENT_PREFIX_PATH
 
-exec "$venv/bin/gyro-errors" reproduce "$@"
+exec "$venv/bin/gyro-errors" demo "$@"
