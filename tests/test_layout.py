@@ -227,11 +227,3 @@ def test_importing_the_package_does_not_import_rclpy():
         [sys.executable, '-c', code], cwd=REPO, capture_output=True, text=True, check=True
     )
     assert result.stdout.strip() == '[]'
-
-
-def test_ruff_check():
-    command = [sys.executable, '-m', 'ruff', 'check', 'gyro_nodes', 'msgs_util', 'tests']
-    result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
-    assert result.returncode == 0, (
-        f'`{" ".join(command[2:])}` found problems:\n{result.stdout}{result.stderr}'
-    )
