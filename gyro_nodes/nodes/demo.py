@@ -48,9 +48,28 @@ RIVKIN_ROLL = {'form': 'rate', 'variance': 22.1e-4, 'mu': 0.1, 'lam': 0.8, 'nu':
 ROITENBERG_ROLL = {'form': 'angle', 'variance': 0.03, 'mu': 0.1, 'nu': 0.8, 'lam': math.nan}
 
 
-def demo_specs(rate_hz=DEFAULT_RATE_HZ, seed=1, duration_s=DEFAULT_DURATION_S, realtime=False):
-    """The demo's nodes as :class:`gyro_nodes.nodes.suite.NodeSpec` (the ones of demo.yaml)."""
+#: What ``--out`` records beyond the estimator's own topics: the two rolls, so that the bag
+#: can be replayed (``gyro-errors replay``, ``bag_player``).
+RECORDED_ROLLS = ['rivkin/roll/imu:sensor_msgs/msg/Imu', 'roitenberg/roll/imu:sensor_msgs/msg/Imu']
+
+
+def demo_specs(
+    rate_hz=DEFAULT_RATE_HZ, seed=1, duration_s=DEFAULT_DURATION_S, realtime=False, out=None
+):
+    """The demo's nodes as :class:`gyro_nodes.nodes.suite.NodeSpec` (the ones of demo.yaml).
+
+    With ``out``, the error estimator records into that bag (its ``bag_path``): its inputs,
+    the rolls' parameters, its statistics and diagnostics, and the rolls themselves.
+    """
     from .suite import NodeSpec
+
+    record = {}
+    if out:
+        record = {
+            'bag_path': str(out),
+            'bag_extra_topics': list(RECORDED_ROLLS),
+            'bag_fsync': False,
+        }
 
     gen = {'rate_hz': float(rate_hz), 'realtime': bool(realtime), 'duration_s': float(duration_s)}
     sim = {} if realtime else {'use_sim_time': True}
@@ -86,6 +105,7 @@ def demo_specs(rate_hz=DEFAULT_RATE_HZ, seed=1, duration_s=DEFAULT_DURATION_S, r
                 'window_s': 600.0,
                 'settle_s': SETTLE_S,
                 **sim,
+                **record,
             },
         ),
     ]
@@ -117,7 +137,8 @@ def configure(parser):
     parser.add_argument(
         '--out',
         metavar='BAG_DIR',
-        help='record every topic the suite publishes into this rosbag2 (MCAP) directory',
+        help='record the run into this rosbag2 (MCAP) directory: the error estimator logs '
+        'the rolls, the instrument outputs, its statistics and /diagnostics (its bag_path)',
     )
     parser.add_argument(
         '--realtime',
@@ -229,87 +250,6 @@ def _table(summaries):
     return out + [''] + notes
 
 
-class _Recorder:
-    """Records the suite's topics (raw CDR) into a bag with msgs_util.BagWriter."""
-
-    _STAMPED = {
-        'sensor_msgs/msg/Imu',
-        'sensor_msgs/msg/JointState',
-        'diagnostic_msgs/msg/DiagnosticArray',
-        'rosgraph_msgs/msg/Clock',
-    }
-
-    def __init__(self, node, path, topics):
-        from msgs_util import BagWriter
-        from msgs_util.schema import message_class
-
-        self.node = node
-        self.bag = BagWriter(path, chunk_duration_ns=10_000_000_000, fsync=False)
-        self.count = 0
-        self._last_ns = None
-        for topic, type_name, qos in topics:
-            self.bag.add_topic(topic, type_name, [qos])
-            stamped = type_name in self._STAMPED
-            node.create_subscription(
-                message_class(type_name),
-                topic,
-                lambda raw, t=topic, s=stamped: self._write(t, raw, s),
-                qos,
-                raw=True,
-            )
-
-    def _write(self, topic, raw, stamped):
-        # log time: the header stamp where there is one (roll time), else the last stamp seen
-        # (roll time runs faster than the wall clock), else the wall clock (the roll's grid
-        # starts on it)
-        if stamped:
-            sec = int.from_bytes(raw[4:8], 'little', signed=True)
-            nsec = int.from_bytes(raw[8:12], 'little')
-            t_ns = sec * 1_000_000_000 + nsec
-            self._last_ns = max(self._last_ns or 0, t_ns)
-        else:
-            t_ns = self._last_ns if self._last_ns is not None else time.time_ns()
-        self.bag.write(topic, bytes(raw), max(t_ns, 0))
-        self.count += 1
-
-    def close(self):
-        self.bag.close()
-
-
-def _bag_topics(nodes):
-    from rclpy.qos import QoSProfile
-
-    from ._common import QOS_CLOCK, QOS_DATA, QOS_LATCHED
-
-    out = [
-        ('/clock', 'rosgraph_msgs/msg/Clock', QOS_CLOCK),
-        ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', QoSProfile(depth=10)),
-    ]
-    for node in nodes:
-        ns = node.get_namespace().rstrip('/')
-        kind = type(node).__name__
-        if kind == 'RollGeneratorNode':
-            out += [
-                (f'{ns}/roll/imu', 'sensor_msgs/msg/Imu', QOS_DATA),
-                (f'{ns}/roll/params', 'std_msgs/msg/String', QOS_LATCHED),
-            ]
-        elif kind == 'InstrumentNode':
-            out.append((f'{ns}/{node.get_name()}/output', 'sensor_msgs/msg/JointState', QOS_DATA))
-            if node.model == 'gyrotachometer':
-                out.append((f'{ns}/{node.get_name()}/imu', 'sensor_msgs/msg/Imu', QOS_DATA))
-        elif kind == 'ErrorEstimatorNode':
-            for inp in node.inputs.values():
-                for ch in inp.channels or ():
-                    out.append(
-                        (
-                            f'{ns}/estimator/{inp.label}/{ch}',
-                            'std_msgs/msg/Float64MultiArray',
-                            QoSProfile(depth=10),
-                        )
-                    )
-    return out
-
-
 def run_demo(args):
     """Run the demo; returns the exit code (0, or 1 if a theory is outside its interval)."""
     import os
@@ -329,10 +269,10 @@ def run_demo(args):
     context = Context()
     rclpy.init(context=context, args=[])
     suite = None
-    recorder = None
+    recorded = None
     try:
         suite = InProcessSuite(
-            demo_specs(args.rate, args.seed, args.duration, args.realtime),
+            demo_specs(args.rate, args.seed, args.duration, args.realtime, out=args.out),
             context,
             sim_time=not args.realtime,
         )
@@ -340,13 +280,9 @@ def run_demo(args):
         # before the roll starts, so that every sample goes to a statistic with its theory
         if not suite.wait_ready(30.0):
             print('warning: the estimator has no theory yet, starting anyway', file=sys.stderr)
-        if args.out:
-            try:
-                recorder = _Recorder(suite.helper, args.out, _bag_topics(suite.nodes))
-            except ImportError:
-                print(
-                    'bag logging is not available (msgs_util.BagWriter missing)', file=sys.stderr
-                )
+        est = suite.estimators[0]
+        if args.out and not suite.spin_until(lambda: est.recording_ready, 10.0):
+            print('warning: the rolls are not recorded from the start', file=sys.stderr)
         progress = _Progress(args.duration)
         gens = suite.generators
 
@@ -355,18 +291,17 @@ def run_demo(args):
 
         suite.run(on_tick=tick)
         progress.show(min(g.published for g in gens) / args.rate, final=True)
-        est = suite.estimators[0]
         est.publish_now()
         summaries = est.summaries()
+        if est.bag is not None:
+            recorded = est.bag
     finally:
         if suite is not None:
-            suite.close()
-        if recorder is not None:
-            recorder.close()
+            suite.close()  # destroys the estimator: its bag is finished
         rclpy.try_shutdown(context=context)
     print('\n'.join(_table(summaries)))
-    if recorder is not None:
-        print(f'\nbag: {args.out} ({recorder.count} messages)')
+    if recorded is not None:
+        print(f'\nbag: {args.out} ({recorded.message_count} messages)')
     bad = [
         n
         for n, d in summaries.items()

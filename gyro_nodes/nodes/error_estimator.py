@@ -37,6 +37,19 @@ Bad samples (non-finite values, stamps out of order or repeated, the first sampl
 gap longer than ``max_gap_s``, a message whose names are not the instrument's channels)
 are counted in ``rejected`` and never enter a statistic.
 
+Logging (``bag_path``, default ``''``: off). The node records into a rosbag2 (MCAP) bag, with
+:class:`msgs_util.BagWriter`, every topic it consumes (the instrument outputs, as received,
+and the ``roll/params`` records it follows), its statistics topics and ``/diagnostics``, as it
+publishes them, and the topics of ``bag_extra_topics`` (``'TOPIC'``, its type and QoS taken
+from its publisher, or ``'TOPIC:pkg/msg/Type'``; e.g. the ``roll/imu`` of the ship, so that the
+bag can be replayed). Log times are the header stamps of stamped messages (roll time),
+``t0_ns`` for a ``roll/params`` record (the start of its stream, so that a replay takes it
+before the stream's first sample), else the node clock. A chunk closes when its log times
+span ``bag_chunk_s`` (default 1 s), and a timer flushes the chunk in progress every
+``bag_chunk_s`` of wall time: a process killed with SIGKILL loses at most that much
+(``gyro-errors bag recover``). SIGINT and SIGTERM finish the file (the handlers of
+:func:`main`), as does destroying the node.
+
 Limits (``limits``, string array), one entry per rule, the first whose pattern matches the
 status name applies::
 
@@ -45,11 +58,10 @@ status name applies::
          '*/deviation: error_std=0.05'        (fnmatch patterns; either key optional)
 """
 
-import math
 import struct
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
@@ -57,12 +69,23 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import qos_profile_parameter_events
 from rclpy.validate_topic_name import validate_topic_name
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, String
 
 from gyro_nodes.core.errors import ParameterError
 from gyro_nodes.core.instruments import MODELS
 from gyro_nodes.core.stats import ChannelStatistics
-from gyro_nodes.pipeline import STAT_FIELDS, EstimatorInput, channel_theory, parse_limits
+from gyro_nodes.pipeline import (
+    STAT_FIELDS,
+    EstimatorInput,
+    channel_theory,
+    parse_limits,
+    summary_status,
+)
+from msgs_util.diagnostics import (
+    Status,
+    serialize_diagnostic_array,
+    serialize_float64_multi_array,
+)
 
 from ._cdr import decode_joint_state
 from ._common import QOS_DATA, QOS_LATCHED, parse_roll_info, run
@@ -120,16 +143,149 @@ SPECS = [
         "per-channel std limits, entries '<pattern>: warn_std=X, error_std=Y' "
         '(fnmatch pattern on <instrument>/<channel>; the first match applies)',
     ),
+    Spec(
+        'bag_path',
+        '',
+        'record the inputs, the roll/params followed, the statistics and /diagnostics into '
+        "this rosbag2 (MCAP) directory (must not exist or be empty); '': no recording",
+        read_only=True,
+    ),
+    float_spec(
+        'bag_chunk_s',
+        1.0,
+        'longest log time in a bag chunk, and period of the flush timer (s of wall time): '
+        'what a killed process may lose',
+        0.0,
+        3600.0,
+        low_open=True,
+        read_only=True,
+    ),
+    Spec(
+        'bag_extra_topics',
+        [],
+        "more topics to record: 'TOPIC' (type and QoS of its publisher) or 'TOPIC:pkg/msg/Type'",
+        read_only=True,
+    ),
+    Spec(
+        'bag_fsync',
+        True,
+        'fsync each chunk of the bag (for power loss; a killed process loses no more without)',
+        read_only=True,
+    ),
 ]
 
 _REPLAY_MAX = 1_000_000
 _THEORY_WAIT_S = 10.0
+_STATS_QOS = 10
+_STAMPED = ('std_msgs/Header', 'builtin_interfaces/Time')  # first field: the log time
 
 
-def _text(x):
-    if isinstance(x, float):
-        return 'nan' if math.isnan(x) else f'{x:.9g}'
-    return str(x)
+# ------------------------------------------------------------------------------------------
+# the bag
+# ------------------------------------------------------------------------------------------
+class _BagLog:
+    """The node's recording: a :class:`msgs_util.BagWriter` and the topics added to it."""
+
+    def __init__(self, node, path, chunk_s, fsync):
+        from msgs_util import BagWriter
+
+        self.node = node
+        self.path = path
+        self.writer = BagWriter(
+            path,
+            chunk_duration_ns=int(round(chunk_s * 1e9)),
+            fsync=fsync,
+            custom_data={'gyro_nodes': f'error_estimator {node.get_fully_qualified_name()}'},
+        )
+        self.count = 0
+        self._topics = set()
+
+    def topic(self, name, type_name, qos):
+        """Add topic ``name`` (once) with the QoS profile (or depth) it is offered with."""
+        if name not in self._topics:
+            self.writer.add_topic(
+                name, type_name, [{'depth': qos} if isinstance(qos, int) else qos]
+            )
+            self._topics.add(name)
+
+    def log_time(self, stamp_ns=None):
+        """The stamp if there is one, else the node clock, else (sim time not yet received)
+        the system clock."""
+        if stamp_ns is not None and stamp_ns > 0:
+            return stamp_ns
+        now = self.node.get_clock().now().nanoseconds
+        return now if now > 0 else time.time_ns()
+
+    def write(self, name, data, stamp_ns=None):
+        if self.writer.closed:
+            return
+        try:
+            self.writer.write(name, data, self.log_time(stamp_ns))
+        except (OSError, ValueError) as e:
+            self.node.get_logger().error(f'bag {self.path}: recording stopped: {e}')
+            self.close()
+            return
+        self.count += 1
+
+    def flush(self):
+        if not self.writer.closed:
+            try:
+                self.writer.flush()
+            except (OSError, ValueError) as e:
+                self.node.get_logger().error(f'bag {self.path}: recording stopped: {e}')
+                self.close()
+
+    def close(self):
+        self.writer.close()
+
+
+def _stamp_of(raw):
+    """The stamp (ns) in the first 8 bytes after the encapsulation of a CDR message."""
+    sec = int.from_bytes(raw[4:8], 'little', signed=True)
+    return sec * 1_000_000_000 + int.from_bytes(raw[8:12], 'little')
+
+
+class _Extra:
+    """One topic of ``bag_extra_topics``: subscribed once its publisher (or type) is known."""
+
+    def __init__(self, node, entry):
+        topic, _, type_name = str(entry).partition(':')
+        self.node = node
+        self.topic = node.resolve_topic_name(topic.strip())
+        self.type_name = type_name.strip() or None
+        self.sub = None
+
+    def poll(self):
+        """Subscribe once a publisher is there: its type (if not given) and its QoS."""
+        if self.sub is not None:
+            return
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from msgs_util import message_class
+
+        infos = self.node.get_publishers_info_by_topic(self.topic)
+        if not infos:
+            return
+        type_name = self.type_name or infos[0].topic_type
+        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        qos = QoSProfile(
+            depth=1 if latched else 1000,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+        cls = message_class(type_name)
+        fields = list(cls.get_fields_and_field_types().values())
+        stamped = bool(fields) and fields[0] in _STAMPED
+        bag = self.node._bag
+        bag.topic(self.topic, type_name, qos)
+        self.sub = self.node.create_subscription(
+            cls,
+            self.topic,
+            lambda raw: bag.write(self.topic, raw, _stamp_of(raw) if stamped else None),
+            qos,
+            raw=True,
+        )
 
 
 # ------------------------------------------------------------------------------------------
@@ -168,6 +324,8 @@ class _Input:
         self._held = []  # samples waiting for the first theory: (t_ns, values)
         self._held_since = None
         self.sub = node.create_subscription(JointState, topic, self.on_message, QOS_DATA, raw=True)
+        if node._bag is not None:
+            node._bag.topic(self.sub.topic_name, 'sensor_msgs/msg/JointState', QOS_DATA)
 
     # the pipeline's state, for the node and its tests
     counts = property(lambda self: self.pipe.counts)
@@ -280,17 +438,22 @@ class _Input:
         for ch in self.pipe.channels or ():
             if ch not in self.publishers:
                 self.publishers[ch] = self.node.create_publisher(
-                    Float64MultiArray, f'estimator/{self.label}/{ch}', 10
+                    Float64MultiArray, f'estimator/{self.label}/{ch}', _STATS_QOS
                 )
 
     # -- samples ------------------------------------------------------------------------
     def on_message(self, raw):
         pipe = self.pipe
+        bag = self.node._bag
         try:
             t_ns, names, pos = decode_joint_state(raw)
         except (ValueError, struct.error):
+            if bag is not None:
+                bag.write(self.sub.topic_name, raw)
             pipe.malformed(None)
             return
+        if bag is not None:
+            bag.write(self.sub.topic_name, raw, t_ns)
         if pipe.channels is None:
             pipe.set_channels(n.decode('utf-8', 'replace') for n in names)
             self._make_publishers()
@@ -341,8 +504,22 @@ class ErrorEstimatorNode(Node):
         self._inputs = {}
         self._rolls = {}
         self._pending = None
-        self._configure(self._build(self._table.values))
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._bag = None
+        values = self._table.values
+        built = self._build(values)
+        if values['bag_path']:
+            self._bag = _BagLog(
+                self, values['bag_path'], values['bag_chunk_s'], values['bag_fsync']
+            )
+        self._configure(built)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _STATS_QOS)
+        self._extras = [_Extra(self, e) for e in values['bag_extra_topics']] if self._bag else []
+        self._flush_timer = None
+        if self._bag is not None:
+            self._flush_timer = self.create_timer(
+                values['bag_chunk_s'], self._bag.flush, clock=self._steady_clock()
+            )
+            self.get_logger().info(f'recording into {values["bag_path"]}')
         self.create_subscription(
             ParameterEvent,
             '/parameter_events',
@@ -383,6 +560,12 @@ class ErrorEstimatorNode(Node):
                 raise ParameterError('inputs', topic, f'not a valid topic name: {e}') from None
         limits = parse_limits(values['limits'])
         ChannelStatistics(values['window_s'])
+        for entry in values['bag_extra_topics']:
+            topic = str(entry).partition(':')[0].strip()
+            try:
+                validate_topic_name(topic)
+            except Exception as e:  # noqa: BLE001
+                raise ParameterError('bag_extra_topics', entry, f'not a topic: {e}') from None
         return values, inputs, limits
 
     def _configure(self, built):
@@ -430,6 +613,8 @@ class ErrorEstimatorNode(Node):
     def _poll(self):
         for inp in self._inputs.values():
             inp.poll()
+        for extra in self._extras:
+            extra.poll()
 
     def _follow_roll(self, topic):
         if topic in self._rolls:
@@ -451,6 +636,12 @@ class ErrorEstimatorNode(Node):
             self.get_logger().error(f'bad {topic} ignored: {e}')
             return
         self._rolls[topic][1] = info
+        if self._bag is not None:
+            from msgs_util import serialize_message
+
+            name = self._rolls[topic][0].topic_name
+            self._bag.topic(name, 'std_msgs/msg/String', QOS_LATCHED)
+            self._bag.write(name, serialize_message(msg), info.t0_ns)
         for inp in self._inputs.values():
             if inp.roll_topic == topic:
                 inp.on_roll(info)
@@ -473,38 +664,78 @@ class ErrorEstimatorNode(Node):
         return dict(self._inputs)
 
     def publish_now(self):
-        """Publish ``/diagnostics`` and the statistics topics now."""
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        """Publish ``/diagnostics`` and the statistics topics now (and record them).
+
+        The messages are built from the summary dicts by :mod:`msgs_util.diagnostics`, as the
+        offline replay builds them, and published serialized.
+
+        Returns
+        -------
+        bytes
+            The serialized ``DiagnosticArray``.
+        """
+        stamp_ns = self.get_clock().now().nanoseconds
+        bag = self._bag
+        statuses = []
         for inp in self._inputs.values():
             for name, d in inp.summaries(self._limits).items():
-                st = DiagnosticStatus()
-                st.level = bytes([d['level']])
-                st.name = name
-                st.message = d['message']
-                st.hardware_id = inp.instrument_node
-                st.values = [
-                    KeyValue(key=k, value=_text(v))
-                    for k, v in d.items()
-                    if k not in ('level', 'message')
-                ]
-                arr.status.append(st)
+                statuses.append(Status(*summary_status(name, d)))
                 ch = name.rsplit('/', 1)[1]
-                msg = Float64MultiArray()
-                msg.layout.dim = [
-                    MultiArrayDimension(
-                        label=','.join(STAT_FIELDS), size=len(STAT_FIELDS), stride=len(STAT_FIELDS)
-                    )
-                ]
-                msg.data = [float(d[k]) for k in STAT_FIELDS]
-                inp.publishers[ch].publish(msg)
+                data = serialize_float64_multi_array([d[k] for k in STAT_FIELDS], STAT_FIELDS)
+                pub = inp.publishers[ch]
+                pub.publish(data)
+                if bag is not None:
+                    bag.topic(pub.topic_name, 'std_msgs/msg/Float64MultiArray', _STATS_QOS)
+                    bag.write(pub.topic_name, data, stamp_ns)
+        arr = serialize_diagnostic_array(stamp_ns, statuses)
         self._diag_pub.publish(arr)
+        if bag is not None:
+            bag.topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', _STATS_QOS)
+            bag.write('/diagnostics', arr, stamp_ns)
         return arr
+
+    @property
+    def bag(self):
+        """The :class:`msgs_util.BagWriter` of ``bag_path`` (None when not recording)."""
+        return None if self._bag is None else self._bag.writer
+
+    @property
+    def recording_ready(self):
+        """Whether every topic of ``bag_extra_topics`` is subscribed (True when not recording)."""
+        return all(e.sub is not None for e in self._extras)
+
+    def close_bag(self):
+        """Finish the bag file now (idempotent; safe from a signal handler)."""
+        if self._bag is not None:
+            self._bag.close()
+
+    def destroy_node(self):
+        """Finish the bag, then destroy the node."""
+        self.close_bag()
+        return super().destroy_node()
+
+
+def _finish_bag_on_signals(node):
+    """SIGINT and SIGTERM: finish ``node``'s bag at once, then stop as Ctrl-C does.
+
+    These replace rclpy's handlers (which would only shut the context down). A signal that
+    arrives inside a write of the bag finishes the file when that write returns
+    (:meth:`msgs_util.BagWriter.close`), never in the middle of a record.
+    """
+    import signal
+
+    def handler(signum, frame):
+        node.close_bag()
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+    return node
 
 
 def main(args=None):
-    """Executable ``error_estimator``."""
-    return run(ErrorEstimatorNode, args)
+    """Executable ``error_estimator``; SIGINT and SIGTERM finish its bag before it exits."""
+    return run(lambda: _finish_bag_on_signals(ErrorEstimatorNode()), args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,275 @@
+#!/usr/bin/env python3
+"""Speed of the bag paths: offline replay against decoding one by one, and estimator logging.
+
+1. **offline replay**: one hour of roll at 1 kHz (3.6 million ``sensor_msgs/Imu``), written
+   once into a temporary bag by ``write_roll_bag`` (timed too), replayed by ``replay_bag``:
+   read (``BagReader.read_raw``), decode (``decode_imu_batch``), the instruments, the
+   estimator with its diagnostics at 1 Hz, and every output written (``write_many``). Runs:
+   the four instruments (14.4 million JointState written), one instrument, and the read and
+   decode steps alone. Speed = roll time / wall time.
+2. **baseline**: the same messages decoded one at a time with
+   ``rclpy.serialization.deserialize_message`` plus ``msgs_util.imu_to_roll``, on a subset
+   (``--baseline-n``, default 200000), extrapolated to the hour.
+3. **logging**: the suite as separate processes at ``--log-rate`` Hz (default 1000) on the
+   wall clock, with two error estimators on the same instrument outputs, one with
+   ``bag_path`` and one without; their CPU time (``/proc``) over the same run, beside the
+   CPU time of the whole suite.
+
+Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and one domain id.
+
+Examples
+--------
+::
+
+    python benchmarks/bench_replay.py                  # about 3 minutes
+    python benchmarks/bench_replay.py --hours 0.1 --skip-logging --json replay.json
+"""
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 101))
+
+MODELS = ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass')
+
+
+def _cpu_s(pid):
+    """utime + stime of a process, s."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _env():
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
+    )
+    return env
+
+
+# ------------------------------------------------------------------------------------------
+# 1. offline replay
+# ------------------------------------------------------------------------------------------
+def bench_offline(tmp, hours, rate_hz):
+    from gyro_nodes.core.roll import RollProcess
+    from gyro_nodes.replay import replay_bag, write_roll_bag
+    from msgs_util import BagReader, decode_imu_batch, imu_batch_to_roll
+
+    out = {}
+    roll_s = 3600.0 * hours
+    bag = tmp / 'roll'
+    t0 = time.perf_counter()
+    n = write_roll_bag(bag, RollProcess.from_params(form='angle'), rate_hz, roll_s, 7)
+    out['messages'] = n
+    out['roll_s'] = roll_s
+    out['write_roll_bag_s'] = time.perf_counter() - t0
+    out['bag_bytes'] = sum(f.stat().st_size for f in bag.iterdir())
+    print(f'roll bag: {n} Imu in {out["write_roll_bag_s"]:.1f} s, '
+          f'{out["bag_bytes"] / 2**20:.0f} MiB', flush=True)
+
+    t0 = time.perf_counter()
+    with BagReader(bag) as r:
+        count = sum(1 for _ in r.read_raw(['/roll/imu']))
+    out['read_raw_s'] = time.perf_counter() - t0
+    assert count == n
+    t0 = time.perf_counter()
+    with BagReader(bag) as r:
+        block = []
+        for m in r.read_raw(['/roll/imu']):
+            block.append(m.data)
+            if len(block) == 65536:
+                imu_batch_to_roll(decode_imu_batch(block, frame_ids=False), 'x')
+                block = []
+        imu_batch_to_roll(decode_imu_batch(block, frame_ids=False), 'x')
+    out['read_decode_s'] = time.perf_counter() - t0
+    print(f'read_raw: {out["read_raw_s"]:.1f} s ({out["read_raw_s"] / n * 1e6:.2f} us/msg); '
+          f'read + decode_imu_batch + roll: {out["read_decode_s"]:.1f} s '
+          f'({out["read_decode_s"] / n * 1e6:.2f} us/msg)', flush=True)
+
+    config = str(REPO / 'config' / 'suite.yaml')
+    for label, models in (('four_instruments', list(MODELS)), ('one_instrument',
+                                                                ['gyrostabilizer'])):
+        dest = tmp / f'out_{label}'
+        res = replay_bag(bag, dest, models=models, param_file=config)
+        written = sum(res.written.values())
+        out[label] = {
+            'wall_s': res.seconds,
+            'speed_x_real_time': roll_s / res.seconds,
+            'us_per_roll_message': res.seconds / n * 1e6,
+            'messages_written': written,
+            'out_bytes': sum(f.stat().st_size for f in dest.iterdir()),
+        }
+        print(f'replay, {label.replace("_", " ")}: {res.seconds:.1f} s for {roll_s:.0f} s of '
+              f'roll = {roll_s / res.seconds:.0f} x real time '
+              f'({res.seconds / n * 1e6:.2f} us per roll message, {written} messages '
+              f'written)', flush=True)
+        shutil.rmtree(dest)
+    return out, bag
+
+
+# ------------------------------------------------------------------------------------------
+# 2. baseline: rclpy deserialization one by one
+# ------------------------------------------------------------------------------------------
+def bench_baseline(bag, n_subset, n_total):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu
+
+    from msgs_util import BagReader, decode_imu_batch, imu_to_roll
+
+    with BagReader(bag) as r:
+        payloads = []
+        for m in r.read_raw(['/roll/imu']):
+            payloads.append(m.data)
+            if len(payloads) == n_subset:
+                break
+    t0 = time.perf_counter()
+    for p in payloads:
+        deserialize_message(p, Imu)
+    deser = (time.perf_counter() - t0) / len(payloads)
+    t0 = time.perf_counter()
+    for p in payloads:
+        imu_to_roll(deserialize_message(p, Imu), 'x')
+    roll = (time.perf_counter() - t0) / len(payloads)
+    t0 = time.perf_counter()
+    decode_imu_batch(payloads, frame_ids=False)
+    batch = (time.perf_counter() - t0) / len(payloads)
+    out = {
+        'subset': len(payloads),
+        'deserialize_us': deser * 1e6,
+        'deserialize_and_roll_us': roll * 1e6,
+        'decode_imu_batch_us': batch * 1e6,
+        'extrapolated_deserialize_and_roll_s': roll * n_total,
+    }
+    print(f'baseline on {len(payloads)} messages: rclpy deserialize_message {deser * 1e6:.1f} '
+          f'us/msg, + imu_to_roll {roll * 1e6:.1f} us/msg (extrapolated to {n_total}: '
+          f'{roll * n_total:.0f} s); decode_imu_batch {batch * 1e6:.2f} us/msg', flush=True)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 3. logging overhead
+# ------------------------------------------------------------------------------------------
+def _start(tmp, name, module, *args):
+    log = open(tmp / f'{name}.log', 'w')
+    p = subprocess.Popen([sys.executable, '-m', module, *args], env=_env(), cwd=REPO,
+                         stdout=log, stderr=subprocess.STDOUT)
+    p.name, p.log = name, log
+    return p
+
+
+def bench_logging(tmp, rate_hz, seconds, models):
+    ns = f'/bench_replay_{os.getpid()}'
+    ros = ['--ros-args', '-r', f'__ns:={ns}']
+    inputs = '[' + ','.join(f'{m}/output' for m in models) + ']'
+    procs = []
+    bag = tmp / 'estimator_bag'
+    try:
+        for m in models:
+            procs.append(_start(tmp, m, 'gyro_nodes.nodes.instrument', m, *ros))
+        est = ['-p', f'inputs:={inputs}', '-p', 'publish_hz:=1.0']
+        procs.append(_start(tmp, 'plain', 'gyro_nodes.nodes.error_estimator', *ros, '-r',
+                            '__node:=estimator_plain', *est))
+        procs.append(_start(tmp, 'logging', 'gyro_nodes.nodes.error_estimator', *ros, '-r',
+                            '__node:=estimator_logging', *est, '-p', f'bag_path:={bag}'))
+        time.sleep(5.0)                                   # discovery, parameter services
+        n_wait = len(models)
+        procs.append(_start(tmp, 'roll_generator', 'gyro_nodes.nodes.roll_generator', *ros,
+                            '-p', f'rate_hz:={float(rate_hz)}', '-p', 'seed:=3', '-p',
+                            f'wait_subscribers:={n_wait}'))
+        time.sleep(5.0)
+        cpu0 = {p.name: _cpu_s(p.pid) for p in procs}
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        cpu1 = {p.name: _cpu_s(p.pid) for p in procs}
+        wall = time.monotonic() - t0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            p.log.close()
+    cpu = {k: (cpu1[k] - cpu0[k]) / wall for k in cpu0}      # cores
+    suite = sum(v for k, v in cpu.items() if k != 'logging')
+    from msgs_util import BagReader, bag_info
+
+    info = bag_info(bag)
+    with BagReader(bag) as r:  # did the suite keep up? the outputs recorded per second of roll
+        topic = next(t.name for t in r.topics() if t.name.endswith('/output'))
+        stamps = [m.log_time_ns for m in r.read_raw([topic])]
+    recorded_hz = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+    out = {
+        'rate_hz': rate_hz,
+        'seconds': wall,
+        'models': list(models),
+        'cpu_cores': cpu,
+        'estimator_plain': cpu['plain'],
+        'estimator_logging': cpu['logging'],
+        'added_cores': cpu['logging'] - cpu['plain'],
+        'added_vs_estimator': (cpu['logging'] - cpu['plain']) / cpu['plain'],
+        'added_vs_suite': (cpu['logging'] - cpu['plain']) / suite,
+        'recorded_output_hz': recorded_hz,
+        'bag_messages': info['message_count'],
+        'bag_bytes': info['bag_size'],
+    }
+    print(f'logging at {rate_hz:g} Hz, {len(models)} instruments, {wall:.0f} s: estimator '
+          f'{cpu["plain"] * 100:.1f} % of a core without bag_path, '
+          f'{cpu["logging"] * 100:.1f} % with it: +{out["added_cores"] * 100:.1f} % of a '
+          f'core = {out["added_vs_estimator"] * 100:.0f} % of the estimator, '
+          f'{out["added_vs_suite"] * 100:.1f} % of the suite ({suite * 100:.0f} % of a core; '
+          f'{info["message_count"]} messages logged, {recorded_hz:.0f} outputs/s of roll per '
+          f'instrument)', flush=True)
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--hours', type=float, default=1.0, help='roll time to replay (h)')
+    p.add_argument('--rate', type=float, default=1000.0, help='roll sample rate (Hz)')
+    p.add_argument('--baseline-n', type=int, default=200_000)
+    p.add_argument('--skip-offline', action='store_true')
+    p.add_argument('--skip-logging', action='store_true')
+    p.add_argument('--log-rate', type=float, default=1000.0)
+    p.add_argument('--log-seconds', type=float, default=60.0)
+    p.add_argument('--log-models', nargs='+', default=list(MODELS))
+    p.add_argument('--json', metavar='FILE')
+    args = p.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix='bench_replay_'))
+    results = {}
+    try:
+        if not args.skip_offline:
+            results['offline'], bag = bench_offline(tmp, args.hours, args.rate)
+            results['baseline'] = bench_baseline(bag, args.baseline_n,
+                                                 results['offline']['messages'])
+            base = results['baseline']['extrapolated_deserialize_and_roll_s']
+            four = results['offline']['four_instruments']['wall_s']
+            print(f'replay with four instruments vs decoding alone one by one with rclpy: '
+                  f'{base / four:.1f} x faster', flush=True)
+            shutil.rmtree(bag)
+        if not args.skip_logging:
+            results['logging'] = bench_logging(tmp, args.log_rate, args.log_seconds,
+                                               args.log_models)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

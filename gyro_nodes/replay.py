@@ -1,0 +1,826 @@
+"""Offline replay of a bag: the instruments and the error estimator on recorded roll.
+
+``gyro-errors replay BAG --out OUT_BAG`` reads the roll messages of a bag (``sensor_msgs/Imu``)
+in blocks (:meth:`msgs_util.BagReader.read_raw`, :func:`msgs_util.decode_imu_batch`), runs
+them through the instruments' and the estimator's pipelines (:mod:`gyro_nodes.pipeline`, the
+code the nodes run) and writes what a live run publishes into a new bag:
+``<ns>/<model>/output`` (``sensor_msgs/JointState``), ``/diagnostics``
+(``diagnostic_msgs/DiagnosticArray``) and ``/estimator/<ns>/<model>/<channel>``
+(``std_msgs/Float64MultiArray``), with the estimator's ``publish_hz`` on the roll's time.
+There is no ROS transport: the samples never leave numpy, and the replay runs hundreds of
+times faster than real time.
+
+Roll input. By default every Imu topic named ``roll/imu`` (in any namespace ``<ns>``) is a
+ship; ``--imu-topic`` takes any Imu topic instead, e.g. a real IMU's, whose instruments are
+then in the root namespace. The roll angle is the Z-Y-X Euler angle of the orientation about
+``--axis`` (roll for ``x``, pitch for ``y``: :func:`msgs_util.euler_angle`, so a quaternion
+with yaw and pitch in it still gives the roll), the rate the angular velocity on that axis;
+``orientation_covariance[0] = -1`` marks rate-only samples (the rate form).
+
+Roll parameters (for the theory and the instruments' initial state): the bag's
+``<ns>/roll/params`` when recorded (each record starts a new stream, as in the nodes); else
+``--roll KEY=VALUE`` and the roll keys of ``--param-file`` (the section of
+``<ns>/roll_generator``, e.g. ``/**``), with the step from ``rate_hz`` or from the first two
+stamps. Instrument parameters and the estimator's (``window_s``, ``max_gap_s``,
+``settle_s``, ``batch_factor``, ``limits``, ``publish_hz``) come from the same ROS 2
+parameter file, matched to the node names ``<ns>/<model>`` and ``/error_estimator`` as
+``--params-file`` matches them (wildcards ``*`` and ``**``); defaults are the nodes'.
+
+``gyro-errors roll-bag OUT`` writes a bag of roll alone (``roll/imu``, ``roll/params``) from
+the exact generator, as the roll generator node publishes it, with a fixed seed and start
+time: bit-reproducible input for a replay (``bags/`` is made so).
+
+This module imports rclpy only to serialize the few diagnostics messages.
+"""
+
+import fnmatch
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from .core.errors import ParameterError
+from .core.instruments import MODELS, make_instrument
+from .core.roll import RollGenerator, RollProcess
+from .pipeline import (
+    STAT_FIELDS,
+    EstimatorPipeline,
+    InstrumentPipeline,
+    RollInfo,
+    parse_roll_info,
+    roll_info_json,
+)
+
+__all__ = ['ParamFile', 'ReplayResult', 'replay_bag', 'write_roll_bag', 'configure', 'run',
+           'configure_roll_bag', 'run_roll_bag', 'DEFAULT_T0_NS']
+
+_NS = 1_000_000_000
+#: Start of the roll of ``roll-bag`` unless ``--t0-ns`` (2023-11-14T22:13:20Z).
+DEFAULT_T0_NS = 1_700_000_000 * _NS
+_ROLL_PARAM_KEYS = ('form', 'variance', 'mu', 'lam', 'nu', 'amplitude', 'omega', 'phase')
+_ESTIMATOR_DEFAULTS = {'window_s': 600.0, 'max_gap_s': 1.0, 'settle_s': 0.0,
+                       'batch_factor': 20.0, 'limits': [], 'publish_hz': 1.0}
+_IMU = 'sensor_msgs/msg/Imu'
+_STRING = 'std_msgs/msg/String'
+_JOINT_STATE = 'sensor_msgs/msg/JointState'
+_DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'
+_STATS = 'std_msgs/msg/Float64MultiArray'
+# the profiles the nodes offer (gyro_nodes.nodes._common), as rosbag2 records them
+_QOS_DATA = {'history': 'keep_last', 'depth': 1000, 'reliability': 'reliable',
+             'durability': 'volatile'}
+_QOS_LATCHED = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+                'durability': 'transient_local'}
+_QOS_DEFAULT = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+                'durability': 'volatile'}
+
+
+# ------------------------------------------------------------------------------------------
+# parameter files
+# ------------------------------------------------------------------------------------------
+def _tokens(name):
+    return [t for t in name.strip('/').split('/') if t]
+
+
+def _match(pattern, name):
+    """Whether token list ``name`` matches ``pattern`` (``**``: any number of tokens)."""
+    if not pattern:
+        return not name
+    head, rest = pattern[0], pattern[1:]
+    if head == '**':
+        return any(_match(rest, name[k:]) for k in range(len(name) + 1))
+    return bool(name) and fnmatch.fnmatchcase(name[0], head) and _match(rest, name[1:])
+
+
+class ParamFile:
+    """A ROS 2 parameter file (``--params-file``): ``<node>: ros__parameters: {...}``.
+
+    Parameters
+    ----------
+    path : str or None
+        None: an empty file.
+
+    Notes
+    -----
+    A section applies to a node when its key, a fully qualified name with a leading ``/``
+    added if missing, matches the node's: ``*`` matches one name token (fnmatch within a
+    token), ``**`` any number. All matching sections apply, in file order, a later value
+    replacing an earlier one.
+    """
+
+    def __init__(self, path=None):
+        self.path = path
+        self.sections = []
+        if path is None:
+            return
+        import yaml
+
+        with open(path, encoding='utf-8') as f:
+            doc = yaml.safe_load(f) or {}
+        if not isinstance(doc, dict):
+            raise ParameterError('param-file', path, 'should map node names to sections')
+        for key, section in doc.items():
+            params = (section or {}).get('ros__parameters') if isinstance(section, dict) else None
+            if not isinstance(params, dict):
+                raise ParameterError('param-file', path,
+                                     f'section {key!r} has no ros__parameters mapping')
+            self.sections.append((_tokens(str(key)), params))
+
+    def params_for(self, node):
+        """The parameters of node ``node`` (fully qualified name), merged."""
+        out = {}
+        name = _tokens(node)
+        for pattern, params in self.sections:
+            if _match(pattern, name):
+                out.update(params)
+        return out
+
+
+def _floats(params, keys):
+    """``{key: float}`` of the given (not nan) ``keys`` of ``params``."""
+    out = {}
+    for k in keys:
+        if k not in params:
+            continue
+        v = params[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if k == 'form':
+                out[k] = str(v)
+                continue
+            raise ParameterError(k, v, 'must be a number')
+        v = float(v)
+        if not math.isnan(v):
+            out[k] = v
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# the replay
+# ------------------------------------------------------------------------------------------
+@dataclass
+class _Ship:
+    """One roll topic with its instruments."""
+
+    imu_topic: str
+    ns: str
+    params_topic: str = None
+    instruments: dict = field(default_factory=dict)   # model -> InstrumentPipeline
+    inputs: dict = field(default_factory=dict)        # model -> EstimatorInput
+    values: dict = field(default_factory=dict)        # model -> parameters
+    log_t: list = field(default_factory=list)         # pending log times and payloads
+    payloads: list = field(default_factory=list)
+    pending_out: dict = field(default_factory=dict)   # model -> [t, Y] not yet estimated
+    roll_info: object = None
+
+
+@dataclass
+class ReplayResult:
+    """What :func:`replay_bag` did.
+
+    Attributes
+    ----------
+    summaries : dict
+        The estimator's final ``{'<ns>/<model>/<channel>': summary dict}``.
+    instruments : dict
+        ``'<ns>/<model>'`` -> the instrument pipeline's counts.
+    roll_messages : int
+        Imu messages read.
+    written : dict
+        Output topic -> messages written.
+    seconds : float
+        Wall time of the replay.
+    roll_s : float
+        Roll time covered (last stamp - first stamp).
+    out : str
+    """
+
+    summaries: dict
+    instruments: dict
+    roll_messages: int
+    written: dict
+    seconds: float
+    roll_s: float
+    out: str
+
+
+def _label(ns, model):
+    return f'{ns}/{model}'.lstrip('/')
+
+
+def _find_roll_topics(topics, imu_topic):
+    types = {t.name: t.type for t in topics}
+    imus = sorted(n for n, ty in types.items() if ty == _IMU)
+    if imu_topic is not None:
+        wanted = imu_topic if imu_topic.startswith('/') else '/' + imu_topic
+        name = next((n for n in (imu_topic, wanted) if n in types), None)
+        if name is None:
+            raise ParameterError('imu-topic', imu_topic, f'no such topic in the bag (Imu '
+                                 f'topics: {", ".join(imus) or "none"})')
+        if types[name] != _IMU:
+            raise ParameterError('imu-topic', imu_topic, f'has type {types[name]}, not {_IMU}')
+        return [name], types
+    rolls = [n for n in imus if n == 'roll/imu' or n.endswith('/roll/imu')]
+    if rolls:
+        return rolls, types
+    if len(imus) == 1:
+        return imus, types
+    raise ParameterError('imu-topic', None, 'the bag has no roll/imu topic; choose one of its '
+                         f'Imu topics with --imu-topic ({", ".join(imus) or "none"})')
+
+
+def _namespace(topic):
+    if topic.endswith('roll/imu'):
+        return topic[:-len('roll/imu')].rstrip('/')
+    return ''
+
+
+def _first_is_rate_only(reader, topic):
+    from msgs_util import decode_imu_batch
+
+    for m in reader.read_raw([topic]):
+        return bool(decode_imu_batch([m.data], frame_ids=False).orientation_covariance[0, 0]
+                    == -1.0)
+    return False
+
+
+def _steps_from_stamps(reader, topic):
+    """The step of the first two finite samples with increasing stamps (s), or None."""
+    from msgs_util import decode_imu_batch
+
+    first = None
+    for m in reader.read_raw([topic]):
+        b = decode_imu_batch([m.data], frame_ids=False)
+        if not (np.isfinite(b.angular_velocity).all() and np.isfinite(b.orientation).all()):
+            continue
+        t = int(b.stamp_ns[0])
+        if first is not None and t > first:
+            return (t - first) * 1e-9
+        first = t
+    return None
+
+
+class _Output:
+    """Batches for the output bag, written by :meth:`msgs_util.BagWriter.write_many`."""
+
+    def __init__(self, writer):
+        self.writer = writer
+        self.batches = []
+        self.written = {}
+
+    def topic(self, name, type_name, qos):
+        from msgs_util.qos import default_qos_profile, qos_profile_dict
+
+        if name not in self.written:
+            self.writer.add_topic(name, type_name, [qos_profile_dict({
+                **default_qos_profile(), **qos})])
+            self.written[name] = 0
+
+    def add(self, topic, times, payloads):
+        n = len(times)
+        if n:
+            self.batches.append((topic, np.asarray(times, dtype=np.int64), payloads))
+            self.written[topic] += n
+
+    def flush(self):
+        if self.batches:
+            self.writer.write_many(self.batches)
+            self.batches = []
+
+
+def _rows(payloads):
+    """Equal-length payloads as a (n, L) uint8 array (else the list)."""
+    if payloads and all(len(p) == len(payloads[0]) for p in payloads):
+        return np.frombuffer(b''.join(payloads), dtype=np.uint8).reshape(len(payloads), -1)
+    return [bytes(p) for p in payloads]
+
+
+def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=None,
+               roll=None, publish_hz=None, copy_input=False, chunk_s=1.0, block=65536,
+               progress=None):
+    """Replay the roll of ``bag`` through the instruments and the estimator into ``out``.
+
+    Parameters
+    ----------
+    bag : str or os.PathLike
+        The input bag (directory or ``.mcap``).
+    out : str or os.PathLike
+        The output bag directory (must not exist, or be empty).
+    imu_topic : str, optional
+        The Imu topic of the roll (default: every ``roll/imu``; see the module notes).
+    axis : {'x', 'y', 'z'}
+    models : sequence of str, optional
+        Default: for each roll topic, the instruments whose ``<ns>/<model>/output`` the bag
+        holds, else the four models (the gyrotachometer alone under rate-only roll).
+    param_file : ParamFile or str, optional
+    roll : dict, optional
+        Roll parameters (section-4 names) used when the bag has no ``roll/params``;
+        they override the parameter file's.
+    publish_hz : float, optional
+        Rate of ``/diagnostics`` and the statistics topics on the roll's time (default
+        the estimator's ``publish_hz``, 1 Hz).
+    copy_input : bool
+        Also copy the roll topics (Imu and ``roll/params``) into ``out``.
+    chunk_s : float
+        Log time spanned by a chunk of ``out`` (what a crash of a recorder would lose; here
+        longer chunks compress better).
+    block : int
+        Roll samples decoded and simulated at once.
+    progress : callable, optional
+        ``progress(done_messages, total_messages)`` after each block.
+
+    Returns
+    -------
+    ReplayResult
+
+    Raises
+    ------
+    ParameterError
+        For a parameter the core refuses, an unknown model or topic.
+    msgs_util.BagCorruptError
+        If the input bag is damaged (the output is finished with what was replayed).
+    """
+    from msgs_util import BagReader, BagWriter, decode_imu_batch, encode_joint_state_batch
+    from msgs_util.convert import _axis
+
+    _axis(axis)
+    wall0 = time.perf_counter()
+    params = param_file if isinstance(param_file, ParamFile) else ParamFile(param_file)
+    est_p = dict(_ESTIMATOR_DEFAULTS)
+    est_p.update({k: v for k, v in params.params_for('/error_estimator').items()
+                  if k in _ESTIMATOR_DEFAULTS})
+    hz = float(publish_hz if publish_hz is not None else est_p['publish_hz'])
+    if not (math.isfinite(hz) and hz > 0):
+        raise ParameterError('publish_hz', hz, 'must be a finite number > 0')
+    period_ns = max(1, int(round(_NS / hz)))
+    estimator = EstimatorPipeline(
+        est_p['window_s'], est_p['max_gap_s'], est_p['settle_s'], est_p['batch_factor'],
+        list(est_p['limits']))
+    if models is not None:
+        for m in models:
+            if m not in MODELS:
+                raise ParameterError('models', m, f'must be among {", ".join(MODELS)}')
+
+    reader = BagReader(bag)
+    try:
+        roll_topics, types = _find_roll_topics(reader.topics(), imu_topic)
+        ships = {}
+        for topic in roll_topics:
+            ns = _namespace(topic)
+            ship = _Ship(topic, ns)
+            pt = f'{ns}/roll/params'
+            if types.get(pt) == _STRING:
+                ship.params_topic = pt
+            chosen = models
+            if chosen is None:        # the instruments recorded with this roll, else all
+                chosen = [m for m in MODELS if types.get(f'{ns}/{m}/output') == _JOINT_STATE]
+            if not chosen:
+                rate_only = _first_is_rate_only(reader, topic)
+                chosen = ['gyrotachometer'] if rate_only else list(MODELS)
+            for model in chosen:
+                node = f'{ns}/{model}'
+                p = params.params_for(node)
+                values = _floats(p, MODELS[model].PARAMS)
+                inst = make_instrument(model, values)
+                ship.instruments[model] = InstrumentPipeline(inst, float(p.get('max_gap_s', 1.0)))
+                inp = estimator.add_input(_label(ns, model), node)
+                inp.set_model(model, values)
+                ship.inputs[model] = inp
+                ship.values[model] = values
+                ship.pending_out[model] = []
+            if ship.params_topic is None:
+                _roll_without_params(reader, ship, params, roll)
+            ships[topic] = ship
+        by_params = {s.params_topic: s for s in ships.values() if s.params_topic}
+
+        writer = BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
+                           custom_data={'gyro_nodes': 'replay'})
+        output = _Output(writer)
+        try:
+            if copy_input:
+                for ship in ships.values():
+                    output.topic(ship.imu_topic, _IMU, _qos_of(reader, ship.imu_topic))
+                    if ship.params_topic:
+                        output.topic(ship.params_topic, _STRING,
+                                     _qos_of(reader, ship.params_topic, _QOS_LATCHED))
+            for ship in ships.values():
+                for model in ship.instruments:
+                    output.topic(f'{ship.ns}/{model}/output', _JOINT_STATE, _QOS_DATA)
+            output.topic('/diagnostics', _DIAGNOSTICS, _QOS_DEFAULT)
+            for inp in estimator.inputs.values():
+                for ch in inp.channels:
+                    output.topic(f'/estimator/{inp.label}/{ch}', _STATS, _QOS_DEFAULT)
+
+            state = {'next_pub': None, 'last_pub': None, 'last_t': None, 'first_t': None,
+                     'count': 0}
+            total = sum(t.count for t in reader.topics() if t.name in ships)
+
+            def flush():
+                _flush(ships, estimator, output, state, period_ns, axis, copy_input,
+                       decode_imu_batch, encode_joint_state_batch)
+                if progress is not None:
+                    progress(state['count'], total)
+
+            wanted = list(ships) + list(by_params)
+            pending = 0
+            for m in reader.read_raw(wanted):
+                ship = ships.get(m.topic)
+                if ship is not None:
+                    ship.payloads.append(m.data)
+                    ship.log_t.append(m.log_time_ns)
+                    pending += 1
+                    if pending >= block:
+                        flush()
+                        pending = 0
+                    continue
+                ship = by_params[m.topic]
+                flush()
+                pending = 0
+                if copy_input:
+                    output.add(m.topic, [m.log_time_ns], [m.data])
+                _apply_roll_params(ship, m.data)
+            flush()
+            if state['last_t'] is not None and state['last_pub'] != state['last_t']:
+                _publish(estimator, output, state['last_t'])
+            output.flush()
+        finally:
+            writer.close()
+        summaries = estimator.summaries()
+        instruments = {f'{s.ns}/{m}': dict(p.counts) for s in ships.values()
+                       for m, p in s.instruments.items()}
+    finally:
+        reader.close()
+    roll_s = (0.0 if state['first_t'] is None
+              else (state['last_t'] - state['first_t']) * 1e-9)
+    return ReplayResult(summaries, instruments, state['count'], dict(output.written),
+                        time.perf_counter() - wall0, roll_s, os.fspath(out))
+
+
+def _qos_of(reader, topic, default=None):
+    for t in reader.topics():
+        if t.name == topic and t.qos_profiles:
+            return t.qos_profiles[0]
+    return default or _QOS_DATA
+
+
+def _roll_without_params(reader, ship, params, roll):
+    """Roll law and step of a ship whose bag has no roll/params (CLI, parameter file)."""
+    given = {k: v for k, v in params.params_for(f'{ship.ns}/roll_generator').items()
+             if k in _ROLL_PARAM_KEYS + ('rate_hz',)}
+    given = _floats(given, _ROLL_PARAM_KEYS + ('rate_hz',))
+    given.update(roll or {})
+    rate_hz = given.pop('rate_hz', None)
+    if not any(k in given for k in _ROLL_PARAM_KEYS):
+        return                        # no roll at all: the step from the stamps, no theory
+    if 'lam' in given and 'nu' in given:
+        given.pop('nu' if 'lam' in (roll or {}) else 'lam')
+    law = RollProcess.from_params(given)
+    dt = 1.0 / float(rate_hz) if rate_hz else _steps_from_stamps(reader, ship.imu_topic)
+    if dt is None:
+        return
+    info = RollInfo(law, 1.0 / dt, dt, 0, 0, {'form': law.form, 'source': 'command line'})
+    _set_roll(ship, info)
+
+
+def _set_roll(ship, info):
+    """A new roll stream for the instruments of ``ship`` and their estimator inputs."""
+    ship.roll_info = info
+    for model, pipe in ship.instruments.items():
+        pipe.set_roll(info.roll, info.dt_s)
+        ship.inputs[model].set_roll(info)
+
+
+def _apply_roll_params(ship, data):
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    try:
+        info = parse_roll_info(deserialize_message(bytes(data), String).data)
+    except (ValueError, KeyError, ParameterError) as e:
+        print(f'gyro-errors: bad {ship.params_topic} record ignored: {e}', file=sys.stderr)
+        return
+    if ship.roll_info is not None and info.record == ship.roll_info.record:
+        return                        # the same stream, delivered again (as the nodes take it)
+    _set_roll(ship, info)
+
+
+def _flush(ships, estimator, output, state, period_ns, axis, copy_input, decode, encode):
+    """Simulate the pending roll of every ship, estimate, publish, queue the outputs."""
+    from msgs_util import imu_batch_to_roll
+
+    t_end = None
+    for ship in ships.values():
+        if not ship.payloads:
+            continue
+        payloads, log_t = ship.payloads, ship.log_t
+        ship.payloads, ship.log_t = [], []
+        state['count'] += len(payloads)
+        batch = decode(payloads, frame_ids=False)
+        t, angle, rate = imu_batch_to_roll(batch, axis)
+        rate_only = batch.orientation_covariance[:, 0] == -1.0
+        frames = _frames(payloads)
+        if copy_input:
+            output.add(ship.imu_topic, log_t, _rows(payloads))
+        for model, pipe in ship.instruments.items():
+            idx, Y = pipe.process_block(t, rate, angle, rate_only)
+            if not idx.size:
+                continue
+            t_out = t[idx]
+            ship.pending_out[model].append((t_out, Y))
+            topic = f'{ship.ns}/{model}/output'
+            for frame, sel in _frame_runs(frames, idx):
+                output.add(topic, t_out[sel], encode(t_out[sel], pipe.channels, Y[sel], frame))
+        ts = t[np.isfinite(rate)] if t.size else t
+        if ts.size:
+            lo, hi = int(ts.min()), int(ts.max())
+            state['first_t'] = lo if state['first_t'] is None else min(state['first_t'], lo)
+            t_end = hi if t_end is None else max(t_end, hi)
+    if t_end is None:
+        output.flush()
+        return
+    state['last_t'] = t_end if state['last_t'] is None else max(state['last_t'], t_end)
+    if state['next_pub'] is None:
+        state['next_pub'] = state['first_t'] + period_ns
+    # the estimator: its outputs up to each publish time, then the publication
+    outs = []
+    for ship in ships.values():
+        for model, parts in ship.pending_out.items():
+            if parts:
+                t_o = np.concatenate([p[0] for p in parts])
+                Y_o = np.concatenate([p[1] for p in parts])
+                outs.append([estimator.inputs[_label(ship.ns, model)], t_o, Y_o, 0])
+                parts.clear()
+    while state['next_pub'] <= state['last_t']:
+        p = state['next_pub']
+        for o in outs:
+            k = int(np.searchsorted(o[1], p, 'right'))
+            if k > o[3]:
+                o[0].process_block(o[1][o[3]:k], o[2][o[3]:k])
+                o[3] = k
+        _publish(estimator, output, p)
+        state['last_pub'] = p
+        state['next_pub'] = p + period_ns
+    for o in outs:
+        if o[1].size > o[3]:
+            o[0].process_block(o[1][o[3]:], o[2][o[3]:])
+    output.flush()
+
+
+def _frames(payloads):
+    """The frame id of every payload as one bytes value when all agree, else a list."""
+    first = payloads[0]
+    n = int.from_bytes(first[12:16], 'little')
+    frame = bytes(first[16:16 + max(n - 1, 0)])
+    key = bytes(first[12:16 + n])
+    if all(p[12:16 + n] == key for p in payloads):
+        return frame
+    out = []
+    for p in payloads:
+        k = int.from_bytes(p[12:16], 'little')
+        out.append(bytes(p[16:16 + max(k - 1, 0)]))
+    return out
+
+
+def _frame_runs(frames, idx):
+    """``(frame_id str, selection)`` runs of the outputs ``idx``."""
+    if isinstance(frames, bytes):
+        return [(frames.decode('utf-8', 'replace'), slice(None))]
+    sel = [frames[i] for i in idx.tolist()]
+    runs, start = [], 0
+    for k in range(1, len(sel) + 1):
+        if k == len(sel) or sel[k] != sel[start]:
+            runs.append((sel[start].decode('utf-8', 'replace'), slice(start, k)))
+            start = k
+    return runs
+
+
+def _publish(estimator, output, stamp_ns):
+    """Queue ``/diagnostics`` and the statistics topics at ``stamp_ns``."""
+    from msgs_util.diagnostics import (
+        Status,
+        serialize_diagnostic_array,
+        serialize_float64_multi_array,
+    )
+
+    summaries = estimator.summaries()
+    statuses = [Status(*s) for s in estimator.statuses(summaries)]
+    output.add('/diagnostics', [stamp_ns], [serialize_diagnostic_array(stamp_ns, statuses)])
+    for name, d in summaries.items():
+        data = serialize_float64_multi_array([d[k] for k in STAT_FIELDS], STAT_FIELDS)
+        output.add(f'/estimator/{name}', [stamp_ns], [data])
+
+
+# ------------------------------------------------------------------------------------------
+# roll bags
+# ------------------------------------------------------------------------------------------
+def write_roll_bag(out, roll, rate_hz, duration_s, seed, *, t0_ns=DEFAULT_T0_NS,
+                   frame_id='base_link', namespace='', chunk_s=1.0, block=65536):
+    """Write the roll of the roll generator node into a bag, offline and reproducibly.
+
+    ``<namespace>/roll/imu`` carries ``round(duration_s * rate_hz)`` samples of the exact
+    generator seeded with ``seed`` (the node's first stream), stamped on the node's grid
+    ``t0_ns + k / rate_hz``, log time = stamp; ``<namespace>/roll/params`` one record at
+    ``t0_ns``. Same arguments, same library versions: the same bytes.
+
+    Returns
+    -------
+    int
+        The number of roll samples.
+    """
+    from std_msgs.msg import String
+
+    from msgs_util import BagWriter, roll_to_imu_batch, serialize_message
+
+    rate_hz = float(rate_hz)
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ParameterError('rate', rate_hz, 'must be a finite number > 0')
+    n = int(round(float(duration_s) * rate_hz))
+    if n <= 0:
+        raise ParameterError('duration', duration_s, 'must give at least one sample')
+    ns = namespace.rstrip('/')
+    if ns and not ns.startswith('/'):
+        ns = '/' + ns
+    gen = RollGenerator(roll, 1.0 / rate_hz, np.random.default_rng(int(seed)))
+    frac = Fraction(rate_hz).limit_denominator(1_000_000)
+    num, den = frac.numerator, frac.denominator
+    text = roll_info_json(roll, rate_hz, seed, 0, t0_ns, frame_id, False,
+                          f'{ns}/roll_generator')
+    with BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
+                   custom_data={'gyro_nodes': 'roll-bag'}) as bag:
+        imu_topic, params_topic = f'{ns}/roll/imu', f'{ns}/roll/params'
+        bag.add_topic(imu_topic, _IMU, [_qos(_QOS_DATA)])
+        bag.add_topic(params_topic, _STRING, [_qos(_QOS_LATCHED)])
+        bag.write(params_topic, serialize_message(String(data=text)), t0_ns)
+        for k0 in range(0, n, block):
+            m = min(block, n - k0)
+            _, x = gen.next(m)
+            k = np.arange(k0, k0 + m, dtype=np.int64)
+            t = t0_ns + (k * (_NS * den)) // num
+            if roll.form == 'rate':
+                rows = roll_to_imu_batch(t, None, x[:, 0], frame_id)
+            else:
+                rows = roll_to_imu_batch(t, x[:, 0], x[:, 1], frame_id)
+            bag.write_many([(imu_topic, t, rows)])
+    return n
+
+
+def _chunk_ns(chunk_s):
+    chunk_s = float(chunk_s)
+    if not (math.isfinite(chunk_s) and chunk_s > 0):
+        raise ParameterError('chunk_s', chunk_s, 'must be a finite number > 0')
+    return int(round(chunk_s * _NS))
+
+
+def _qos(profile):
+    from msgs_util.qos import default_qos_profile, qos_profile_dict
+
+    return qos_profile_dict({**default_qos_profile(), **profile})
+
+
+# ------------------------------------------------------------------------------------------
+# command line
+# ------------------------------------------------------------------------------------------
+def _key_values(items, option):
+    out = {}
+    for item in items:
+        key, sep, value = item.partition('=')
+        key, value = key.strip(), value.strip()
+        if not sep or not key:
+            raise ParameterError(option, item, 'expected KEY=VALUE')
+        if key not in _ROLL_PARAM_KEYS + ('rate_hz',):
+            raise ParameterError(key, value, 'is not a roll parameter (form, variance, mu, '
+                                 'lam, nu, amplitude, omega, phase, rate_hz)')
+        if key == 'form':
+            out[key] = value
+            continue
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ParameterError(key, value, 'must be a number') from None
+    return out
+
+
+def configure(p):
+    """Arguments of ``gyro-errors replay``."""
+    p.add_argument('bag', metavar='BAG', help='input bag (directory or .mcap) with the roll')
+    p.add_argument('--out', required=True, metavar='OUT_BAG', help='output bag directory')
+    p.add_argument('--imu-topic', metavar='TOPIC', help='the Imu topic of the roll (default: '
+                   'every roll/imu); any sensor_msgs/Imu, e.g. a real IMU')
+    p.add_argument('--axis', choices=('x', 'y', 'z'), default='x',
+                   help='body axis of the roll: Euler angle and angular velocity (default x)')
+    p.add_argument('--models', nargs='+', metavar='MODEL', choices=list(MODELS),
+                   help='instruments to run (default: those recorded in the bag, else all '
+                   'four; the gyrotachometer alone under rate-only roll)')
+    p.add_argument('--param-file', metavar='YAML', help='ROS 2 parameter file of the nodes '
+                   '(instrument and estimator parameters; the roll when the bag has no '
+                   'roll/params)')
+    p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE',
+                   help='roll parameter for a bag without roll/params: form, variance, mu, '
+                   'lam or nu, amplitude, omega, phase, rate_hz')
+    p.add_argument('--publish-hz', type=float, metavar='HZ', help='rate of /diagnostics and '
+                   "the statistics topics on the roll time (default: the estimator's, 1)")
+    p.add_argument('--copy-input', action='store_true',
+                   help='also copy the roll topics into OUT_BAG')
+    p.add_argument('--chunk-s', type=float, default=1.0, metavar='SECONDS',
+                   help='log time spanned by a chunk of OUT_BAG (default 1)')
+    p.add_argument('--json', action='store_true', help='one JSON object on stdout')
+
+
+def _fmt(x, digits=4):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return '-'
+    return f'{x:.{digits}g}'
+
+
+def _table(result):
+    head = ['channel', 'samples', 'rejected', 'std', 'std 95% CI', 'theory std', 'std/theory',
+            'mean', 'theory mean']
+    rows = []
+    for name, d in result.summaries.items():
+        lo, hi = d['ci95_variance_low'], d['ci95_variance_high']
+        ci = '-' if math.isnan(lo) else f'[{_fmt(math.sqrt(lo))}, {_fmt(math.sqrt(hi))}]'
+        rows.append([name, str(d['samples']), str(d['rejected']), _fmt(d['std']), ci,
+                     _fmt(d['theory_std']), _fmt(d['std_ratio'], 3), _fmt(d['mean']),
+                     _fmt(d['theory_mean'])])
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
+    lines = ['  '.join(h.ljust(w) for h, w in zip(head, widths))]
+    lines.append('-' * len(lines[0]))
+    lines += ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    speed = result.roll_s / result.seconds if result.seconds > 0 else math.inf
+    lines += ['', f'{result.roll_messages} roll messages, {result.roll_s:.0f} s of roll in '
+              f'{result.seconds:.2f} s ({speed:.0f} x real time); wrote '
+              f'{sum(result.written.values())} messages to {result.out}']
+    return '\n'.join(lines)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    return x
+
+
+def run(args):
+    """``gyro-errors replay``; returns the exit code (3 for a damaged bag)."""
+    from msgs_util import BagCorruptError
+
+    try:
+        result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
+                            models=args.models, param_file=args.param_file,
+                            roll=_key_values(args.roll, '--roll'), publish_hz=args.publish_hz,
+                            copy_input=args.copy_input, chunk_s=args.chunk_s)
+    except BagCorruptError as exc:
+        print(f'gyro-errors: {exc}', file=sys.stderr)
+        return 3
+    except (FileNotFoundError, NotADirectoryError, FileExistsError, PermissionError) as exc:
+        print(f'gyro-errors: {exc}', file=sys.stderr)
+        return 2
+    if args.json:
+        doc = {'summaries': result.summaries, 'instruments': result.instruments,
+               'roll_messages': result.roll_messages, 'written': result.written,
+               'seconds': result.seconds, 'roll_s': result.roll_s, 'out': result.out}
+        print(json.dumps(_jsonable(doc), allow_nan=False))
+    else:
+        print(_table(result))
+    return 0
+
+
+def configure_roll_bag(p):
+    """Arguments of ``gyro-errors roll-bag``."""
+    p.add_argument('out', metavar='OUT_BAG', help='output bag directory')
+    p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE',
+                   help='roll parameter: form=angle|rate|harmonic, variance, mu, lam or nu, '
+                   'amplitude, omega, phase (default: the angle form of MODELS.md 1.1)')
+    p.add_argument('--rate', type=float, default=20.0, metavar='HZ',
+                   help='sample rate, Hz (default 20)')
+    p.add_argument('--duration', type=float, default=600.0, metavar='SECONDS',
+                   help='roll time, s (default 600)')
+    p.add_argument('--seed', type=int, default=1, help='seed of the generator (default 1)')
+    p.add_argument('--t0-ns', type=int, default=DEFAULT_T0_NS, metavar='NS',
+                   help=f'stamp of the first sample (default {DEFAULT_T0_NS})')
+    p.add_argument('--frame-id', default='base_link', help='header.frame_id')
+    p.add_argument('--namespace', default='', metavar='NS',
+                   help='namespace of the topics (<NS>/roll/imu)')
+    p.add_argument('--chunk-s', type=float, default=1.0, metavar='SECONDS',
+                   help='log time spanned by a chunk (default 1)')
+
+
+def run_roll_bag(args):
+    """``gyro-errors roll-bag``; returns the exit code."""
+    given = _key_values(args.roll, '--roll')
+    given.pop('rate_hz', None)
+    roll = RollProcess.from_params(given)
+    try:
+        n = write_roll_bag(args.out, roll, args.rate, args.duration, args.seed,
+                           t0_ns=args.t0_ns, frame_id=args.frame_id, namespace=args.namespace,
+                           chunk_s=args.chunk_s)
+    except (FileExistsError, PermissionError) as exc:
+        print(f'gyro-errors: {exc}', file=sys.stderr)
+        return 2
+    print(f'{args.out}: {n} roll samples ({roll.form} form, {args.rate:g} Hz, seed '
+          f'{args.seed})')
+    return 0
