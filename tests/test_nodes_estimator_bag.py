@@ -145,7 +145,7 @@ def test_estimator_refuses_a_bag_path_in_use(ros_context, tmp_path):
 
     (tmp_path / 'used').mkdir()
     (tmp_path / 'used' / 'x').write_text('')
-    with pytest.raises(FileExistsError, match='not an empty directory'):
+    with pytest.raises(ParameterError, match='bag_path.*not an empty directory'):
         ErrorEstimatorNode(
             context=ros_context, parameter_overrides=[_param('bag_path', str(tmp_path / 'used'))]
         )
@@ -251,13 +251,33 @@ def _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path):
     return procs, est, outs
 
 
-def _wait_for(ros_executor, spin_until, procs, outs, n):
-    ok = spin_until(
-        ros_executor, lambda: len(outs) >= n or any(p.poll() is not None for p in procs), 60.0
-    )
+def _logged(bag, topic):
+    """Messages of ``topic`` in the bag so far, from its metadata.yaml (rewritten with the
+    counts as chunks close)."""
+    from msgs_util import read_metadata_yaml
+
+    try:
+        meta = read_metadata_yaml(bag)
+    except Exception:  # noqa: BLE001 - not written yet
+        return 0
+    for t in (meta or {}).get('topics_with_message_count', []):
+        if t['topic_metadata']['name'] == topic:
+            return t['message_count']
+    return 0
+
+
+def _wait_for(ros_executor, spin_until, procs, outs, n, bag, topic):
+    """Spin until the listener saw ``n`` outputs and the estimator has logged ``n / 2``."""
+
+    def done():
+        if any(p.poll() is not None for p in procs):
+            return True
+        return len(outs) >= n and _logged(bag, topic) >= n // 2
+
+    ok = spin_until(ros_executor, done, 60.0)
     dead = [p.args[2:4] for p in procs if p.poll() is not None]
     assert not dead, f'exited early: {dead}: ' + ''.join(p.log_path.read_text() for p in procs)
-    assert ok, f'{len(outs)} outputs'
+    assert ok, f'{len(outs)} outputs seen, {_logged(bag, topic)} logged'
 
 
 def _assert_gap_free(stamps, seen):
@@ -277,7 +297,8 @@ def test_signal_mid_run_leaves_a_complete_bag(
 
     procs, est, outs = _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path)
     try:
-        _wait_for(ros_executor, spin_until, procs, outs, int(2 * RATE_HZ))
+        topic = f'/{unique_topic}/gyrostabilizer/output'
+        _wait_for(ros_executor, spin_until, procs, outs, int(2 * RATE_HZ), tmp_path / 'bag', topic)
         est.send_signal(sig)
         assert est.wait(20) == 0, est.log_path.read_text()
         seen = list(outs)
@@ -305,7 +326,8 @@ def test_sigkill_then_recover_loses_at_most_the_chunk_in_progress(
 
     procs, est, outs = _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path)
     try:
-        _wait_for(ros_executor, spin_until, procs, outs, int(4 * RATE_HZ))
+        topic = f'/{unique_topic}/gyrostabilizer/output'
+        _wait_for(ros_executor, spin_until, procs, outs, int(4 * RATE_HZ), tmp_path / 'bag', topic)
         est.send_signal(signal.SIGKILL)
         killed_at = time.monotonic()
         est.wait(20)

@@ -508,9 +508,12 @@ class ErrorEstimatorNode(Node):
         values = self._table.values
         built = self._build(values)
         if values['bag_path']:
-            self._bag = _BagLog(
-                self, values['bag_path'], values['bag_chunk_s'], values['bag_fsync']
-            )
+            try:
+                self._bag = _BagLog(
+                    self, values['bag_path'], values['bag_chunk_s'], values['bag_fsync']
+                )
+            except OSError as e:  # it exists and is not empty, no permission...
+                raise ParameterError('bag_path', values['bag_path'], str(e)) from None
         self._configure(built)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _STATS_QOS)
         self._extras = [_Extra(self, e) for e in values['bag_extra_topics']] if self._bag else []
