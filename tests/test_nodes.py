@@ -589,7 +589,13 @@ def test_estimator_diagnostics_keys_and_levels(
     _joint_states(pub, t, rng.normal(size=(100, 2)) * [1e-3, 0.3])
     assert spin_until(ros_executor, lambda: inp.counts['ok'] == 100, TIMEOUT)
     diag.clear()
-    assert spin_until(ros_executor, lambda: _status(diag, 'alpha')[0] is not None, TIMEOUT)
+
+    def counted_all():
+        # a status built before the 100th sample may still be in flight after the clear
+        kv_now = _status(diag, 'gyrostabilizer/alpha')[1]
+        return kv_now is not None and kv_now.get('samples') == '100'
+
+    assert spin_until(ros_executor, counted_all, TIMEOUT)
     st, kv = _status(diag, 'gyrostabilizer/alpha')
     required = {
         'samples',
