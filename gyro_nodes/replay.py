@@ -684,22 +684,14 @@ def _qos(profile):
 # command line
 # ------------------------------------------------------------------------------------------
 def _key_values(items, option):
-    out = {}
-    for item in items:
-        key, sep, value = item.partition('=')
-        key, value = key.strip(), value.strip()
-        if not sep or not key:
-            raise ParameterError(option, item, 'expected KEY=VALUE')
+    """``--roll KEY=VALUE`` items: the command line's parser, limited to roll keys."""
+    from .cli import _key_values as parse
+
+    out = parse(items, option, strings=('form',))
+    for key, value in out.items():
         if key not in _ROLL_PARAM_KEYS + ('rate_hz',):
             raise ParameterError(key, value, 'is not a roll parameter (form, variance, mu, '
                                  'lam, nu, amplitude, omega, phase, rate_hz)')
-        if key == 'form':
-            out[key] = value
-            continue
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise ParameterError(key, value, 'must be a number') from None
     return out
 
 
