@@ -64,8 +64,19 @@ roll_info_json = _pipeline.roll_info_json
 parse_roll_info = _pipeline.parse_roll_info
 
 
-def run(node_factory, args=None, executor_factory=None):
+def run(
+    node_factory,
+    args=None,
+    executor_factory=None,
+    refusals=(),
+    finished=None,
+    label='refused parameters',
+    logger='gyro_nodes',
+):
     """``main`` of every executable: init, build, spin, shut down; returns the exit code.
+
+    ``refusals`` adds exception types that count as a refusal at start-up (logged as
+    ``label``); ``finished(node)``, when given, ends the spin once it is true.
 
     A node that refuses its parameters at start-up raises: the message (which names the
     parameter) is logged as fatal and the exit code is 1.
@@ -93,8 +104,9 @@ def run(node_factory, args=None, executor_factory=None):
             InvalidParameterTypeException,
             InvalidParameterValueException,
             ValueError,
+            *refusals,
         ) as e:
-            rclpy.logging.get_logger('gyro_nodes').fatal(f'refused parameters: {e}')
+            rclpy.logging.get_logger(logger).fatal(f'{label}: {e}')
             print(f'error: {e}', file=sys.stderr)
             return 1
         executor = executor_factory() if executor_factory else default_executor()
@@ -103,7 +115,7 @@ def run(node_factory, args=None, executor_factory=None):
             # rclpy.spin(node, executor) would call spin_once() without a timeout, which
             # rclpy 7.1.6's EventsExecutor never returns from: spin in slices instead
             never = Future()
-            while rclpy.ok():
+            while rclpy.ok() and not (finished is not None and finished(node)):
                 executor.spin_until_future_complete(never, timeout_sec=0.5)
         finally:
             executor.shutdown()

@@ -36,8 +36,6 @@ Parameters
 The node ends when the bag has been played (unless ``loop``): the executable exits with 0.
 """
 
-import sys
-
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -278,37 +276,18 @@ class BagPlayerNode(Node):
 
 def main(args=None):
     """Executable ``bag_player``: plays the bag once (or forever with ``loop``) and exits."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
     from msgs_util import BagCorruptError
 
-    from ._common import default_executor
+    from ._common import run
 
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            node = BagPlayerNode()
-        except (ParameterError, BagCorruptError, FileNotFoundError, ValueError) as e:
-            rclpy.logging.get_logger('bag_player').fatal(f'cannot play: {e}')
-            print(f'error: {e}', file=sys.stderr)
-            return 1
-        executor = default_executor()
-        try:
-            executor.add_node(node)
-            while rclpy.ok() and not node.finished:
-                executor.spin_once(timeout_sec=0.5)
-        finally:
-            executor.shutdown()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run(
+        BagPlayerNode,
+        args,
+        refusals=(BagCorruptError, FileNotFoundError),
+        finished=lambda node: node.finished,
+        label='cannot play',
+        logger='bag_player',
+    )
 
 
 if __name__ == '__main__':
