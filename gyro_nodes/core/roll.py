@@ -196,17 +196,31 @@ def exact_noise_discretization(F, G, dt):
     """``(Phi, Qd)`` of ``x' = F x + G w`` over a step ``dt`` (Van Loan's method).
 
     ``Qd = Int_0^dt expm(F s) G G' expm(F' s) ds`` is computed from one matrix exponential,
-    which keeps its accuracy at small ``dt`` where ``P - Phi P Phi'`` would cancel.
+    which keeps its accuracy at small ``dt`` where ``P - Phi P Phi'`` would cancel. That
+    exponential holds ``expm(-F dt)``, which for a step much longer than the fastest time
+    constant (a gyrotachometer's 8 ms at a 1 s step: ``e^120``) swamps ``Qd`` in rounding;
+    so for ``||F dt|| > 1`` it is taken over ``h = dt / 2^s`` with ``||F h|| <= 1`` and
+    doubled, ``Qd(2h) = Qd(h) + Phi(h) Qd(h) Phi(h)'``, a sum of positive terms.
     """
     n = F.shape[0]
+    norm = np.max(np.sum(np.abs(F), axis=0)) * dt if n else 0.0
+    s = max(0, int(np.ceil(np.log2(norm)))) if norm > 1.0 else 0
+    h = dt / 2.0**s
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -F
     M[:n, n:] = np.outer(G, G)
     M[n:, n:] = F.T
-    E = expm(M * dt)
+    E = expm(M * h)
     Phi = E[n:, n:].T
     Qd = Phi @ E[:n, n:]
-    return Phi, 0.5 * (Qd + Qd.T)
+    Qd = 0.5 * (Qd + Qd.T)
+    if s == 0:
+        return Phi, Qd
+    for _ in range(s):
+        Qd = Qd + Phi @ Qd @ Phi.T
+        Qd = 0.5 * (Qd + Qd.T)
+        Phi = Phi @ Phi
+    return expm(F * dt), Qd
 
 
 def psd_sqrt(Q):
