@@ -350,14 +350,6 @@ def test_sampled_path_variance_is_what_the_sampled_path_does(model, ch, rate_hz)
 ITO_PARAMS = {'Tn': 1200.0, 'zeta_n': 0.1}
 
 
-def _left_point_step_integrals(self, rate, g, gd):
-    """``gamma[k-1] (theta'[k] - theta'[k-1])``: the Ito (left-point, Euler) product."""
-    r_all = np.concatenate([[self.prev[0]], rate])
-    g_all = np.concatenate([[self.prev[1]], g])
-    gamma = self.c_v * r_all + g_all
-    return gamma[:-1] * np.diff(r_all)
-
-
 @pytest.mark.slow
 def test_compass_mean_is_stratonovich_and_an_ito_product_would_be_far_off(monkeypatch):
     inst = make_instrument('gyrocompass', ITO_PARAMS)
@@ -396,9 +388,7 @@ def test_compass_mean_is_stratonovich_and_an_ito_product_would_be_far_off(monkey
     assert abs(got - x_ito) > Z * sd and abs(got - x_ito_dt) > Z * sd
 
     # the same run with the product evaluated at the left point lands on the Ito value
-    monkeypatch.setattr(
-        simulate_module._ProductForcing, 'step_integrals', _left_point_step_integrals
-    )
+    monkeypatch.setattr(simulate_module, 'PRODUCT_RULE', 'left_point')
     res_ito = _run(roll, inst, 'exact', 1.0 / dt, T, seed=404, burn_in_s=burn)
     got_ito = res_ito['mean'][inst.channel_index('deviation')]
     assert abs(got_ito - x_ito_dt) <= Z * sd, (got_ito, x_ito_dt, (got_ito - x_ito_dt) / sd)

@@ -1,4 +1,5 @@
-"""The hot loop: LinearRecursion equals the plain loop, and does not depend on block cuts."""
+"""LinearRecursion (the roll generator's loop) equals the plain loop on the simulations'
+systems, and does not depend on block cuts."""
 
 import numpy as np
 import pytest
@@ -18,21 +19,6 @@ from gyro_nodes.core.theory import default_roll_for
 RTOL = 1e-11
 
 
-class _Recorder:
-    """Stands in for a simulation's LinearRecursion and records the calls it forwards."""
-
-    def __init__(self, rec):
-        self.rec = rec
-        self.calls = []
-
-    def run(self, u, x0, return_states=False):
-        self.calls.append((np.array(u, dtype=float), np.array(x0, dtype=float)))
-        return self.rec.run(u, x0, return_states)
-
-    def __getattr__(self, name):
-        return getattr(self.rec, name)
-
-
 def _cases():
     for model in ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass'):
         inst = make_instrument(model)
@@ -45,30 +31,38 @@ def _cases():
     yield 'stabilizer harmonic', inst, RollProcess.from_params(form='harmonic')
 
 
+def _stencil(reconstruction, r, rd):
+    """The sampled path's stencil inputs (N - 1, 4) for the samples after the first."""
+    if reconstruction == 'hermite':
+        return np.column_stack([r[:-1], rd[:-1], r[1:], rd[1:]])
+    full = np.concatenate([[r[0]] * 3, r[1:]])
+    return np.column_stack([full[:-3], full[1:-2], full[2:-1], full[3:]])
+
+
 def _recorded_runs():
-    """(label, recursion, u, x0) of the first call of every recursion of the simulations."""
+    """(label, recursion, u, x0): the simulations' own systems, as LinearRecursion (which the
+    roll generator runs on), with inputs of their kind: the exact path's normals from its
+    stationary state, the sampled path's stencil of a real roll."""
     out = []
     for label, inst, roll in _cases():
         base = 'rate' if roll.form == 'rate' else 'angle'
         for dt in (0.01, 0.1, 1.0):
-            ex = ExactSimulation(roll, inst, dt, np.random.default_rng(1))
-            recs = {'exact': _Recorder(ex.rec)}
-            ex.rec = recs['exact']
-            if ex._prod is not None:
-                recs['exact product'] = _Recorder(ex._prod.rec)
-                ex._prod.rec = recs['exact product']
-            ex.next(3000)
+            rng = np.random.default_rng(1)
+            ex = ExactSimulation(roll, inst, dt, rng)
+            k = ex.rec
+            rec = LinearRecursion(k.Phi, k.Bin if k.m else np.zeros((k.n, 1)), k.C)
+            x0 = (ex._L0 @ rng.standard_normal(k.n) if roll.is_random
+                  else np.array(ex._x0, dtype=float))
+            u = rng.standard_normal((3000, rec.Bin.shape[1])) if k.m else np.zeros((3000, 1))
+            out.append((f'{label} exact dt={dt}', rec, u, x0))
             sa = SampledSimulation(inst, dt, base=base, roll=roll)
-            recs['sampled'] = _Recorder(sa.rec)
-            sa.rec = recs['sampled']
-            if sa._prod is not None:
-                recs['sampled product'] = _Recorder(sa._prod.rec)
-                sa._prod.rec = recs['sampled product']
-            _, x = RollGenerator(roll, dt, np.random.default_rng(2)).next(3000)
-            sa.process(x[:, 0], x[:, 1] if base == 'angle' else None)
-            for name, r in recs.items():
-                u, x0 = r.calls[0]
-                out.append((f'{label} {name} dt={dt}', r.rec, u, x0))
+            k = sa.rec
+            rec = LinearRecursion(k.Phi, k.Bin, k.C, k.Dd)
+            _, x = RollGenerator(roll, dt, np.random.default_rng(2)).next(3001)
+            rd = x[:, 1] if base == 'angle' else np.zeros(len(x))
+            u = _stencil(sa.reconstruction, x[:, 0], rd)
+            x0 = sa._init_map @ np.array([x[0, 0], rd[0]])
+            out.append((f'{label} sampled dt={dt}', rec, u, x0))
     return out
 
 
@@ -150,7 +144,7 @@ def test_interleaved_streams_and_foreign_states():
     """Two streams through one recursion stay bitwise their own; a foreign ``x0`` is exact."""
     inst = make_instrument('gyrocompass')
     ex = ExactSimulation(default_roll_for(inst), inst, 0.05, np.random.default_rng(5))
-    rec = ex.rec
+    rec = LinearRecursion(ex.rec.Phi, ex.rec.Bin, ex.rec.C)
     rng = np.random.default_rng(6)
     u1, u2 = rng.standard_normal((2, 700, rec.Bin.shape[1]))
     x1 = x2 = ex._L0 @ rng.standard_normal(rec.order)

@@ -30,8 +30,8 @@ import numpy as np
 from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .errors import InfiniteVarianceError, ParameterError
-from .recursion import LinearRecursion
-from .roll import RollGenerator, exact_noise_discretization, psd_sqrt
+from .kernel import CompiledPass, ProductStage, ProductState, standard_normals
+from .roll import RollGenerator, exact_noise_discretization
 from .theory import AugmentedSystem, stationary_stats, steady_state_map
 
 __all__ = ['SimBlock', 'ExactSimulation', 'SampledSimulation', 'simulate', 'hermite_map',
@@ -102,6 +102,13 @@ def _zoh(A, B, h):
     return E[:n, :n], E[:n, n]
 
 
+#: The step integral of the compass's product forcing: ``'by_parts'`` (see
+#: :class:`_ProductForcing`). ``'left_point'``, the Ito product ``gamma[k-1] (theta'[k] -
+#: theta'[k-1])``, is wrong for a smooth roll and is here only so that the tests can show
+#: that they tell the two apart.
+PRODUCT_RULE = 'by_parts'
+
+
 class _ProductForcing:
     """Streaming integration of the compass forcing ``theta'' gamma`` by parts.
 
@@ -114,54 +121,115 @@ class _ProductForcing:
     stationary input the expectation of this sum is exactly ``dt E[theta'' gamma]`` at any
     step, where the midpoint rule ``(gamma0 + gamma1)/2 (theta'1 - theta'0)`` has a bias of
     order ``dt``. The result enters the compass as a constant forcing over the step.
+
+    The step integral ``J`` drives the instrument's own states through ``Bd / dt`` (the
+    zero-order hold of the forcing over the step), inside the compiled pass
+    (:class:`~.kernel.ProductStage`); ``offset`` is where the instrument's states start in
+    the simulated state. This is the same as a separate system for the forced response
+    because ``gamma`` does not feel the forcing (checked here): ``J`` never depends on
+    itself. The response starts at its stationary mean, :attr:`x0`.
     """
 
-    def __init__(self, pr, Bf, dt, x0, out_index, c_v):
-        Ad, Bd = _zoh(pr.A, Bf, dt)
-        self.dt = dt
-        self.rec = LinearRecursion(Ad, Bd[:, None] / dt, pr.C)
-        self.x = np.asarray(x0, dtype=float)
-        self.out_index = out_index
-        self.c_v = float(c_v)
-        self.prev = None                              # (theta', g, g') of the last sample
+    def __init__(self, pr, Bf, gi, dt, mean_forcing, c_v, n, offset, i_rate, i_g, i_gd):
+        K = np.column_stack([np.linalg.matrix_power(pr.A, j) @ Bf for j in range(pr.order)])
+        leak = np.abs(pr.C[gi] @ K).max()
+        if leak > 1e-12 * np.abs(pr.C[gi]).max() * np.abs(K).max():
+            raise ValueError('the product forcing reaches gamma, which it is made of; the '
+                             'by-parts integration needs gamma free of it')
+        _, Bd = _zoh(pr.A, Bf, dt)
+        bJ = np.zeros(n)
+        bJ[offset:offset + pr.order] = Bd / dt
+        self.stage = ProductStage(bJ, float(c_v), float(dt), i_rate, i_g, i_gd, PRODUCT_RULE)
+        self.x0 = np.zeros(n)
+        self.x0[offset:offset + pr.order] = -np.linalg.solve(pr.A, Bf * mean_forcing)
+        self.reset()
 
-    def step_integrals(self, rate, g, gd):
-        """Step integrals for the samples ``(rate, g, g')`` after the last one seen."""
-        r_all = np.concatenate([[self.prev[0]], rate])
-        g_all = np.concatenate([[self.prev[1]], g])
-        d_all = np.concatenate([[self.prev[2]], gd])
-        rg = r_all * g_all
-        rd = r_all * d_all
-        return (0.5 * self.c_v * np.diff(r_all * r_all) + np.diff(rg)
-                - 0.5 * self.dt * (rd[1:] + rd[:-1]))
+    def reset(self):
+        """No sample seen."""
+        self.state = ProductState()
 
-    def add(self, rate, g, gd, y):
-        """Add the forcing's response to the outputs ``y`` (N, p) in place."""
-        N = rate.size
-        if N == 0:
-            return
-        start = 0
-        if self.prev is None:
-            y[0, self.out_index] += (self.rec.C @ self.x)[self.out_index]
-            self.prev = (rate[0], g[0], gd[0])
-            start = 1
-        if N == start:
-            return
-        J = self.step_integrals(rate[start:], g[start:], gd[start:])
-        ya, self.x = self.rec.run(J, self.x)
-        y[start:, self.out_index] += ya[:, self.out_index]
-        self.prev = (rate[-1], g[-1], gd[-1])
+    def first(self, rate, g, gd):
+        """The first sample becomes the last one seen."""
+        self.state.first(self.stage, rate, g, gd)
 
 
-def _product_forcing(instrument, pr, dt, mean_forcing, c_v):
+def _product_forcing(instrument, pr, dt, mean_forcing, c_v, n, offset, i_rate, i_g, i_gd):
     pf = instrument.product_forcing()
     if pf is None:
         return None
     Bf, gch = pf
-    x0 = -np.linalg.solve(pr.A, Bf * mean_forcing)
-    gi = instrument.channel_index(gch)
-    out = np.array([i for i in range(len(instrument.channels)) if i != gi])
-    return _ProductForcing(pr, Bf, dt, x0, out, c_v)
+    return _ProductForcing(pr, Bf, instrument.channel_index(gch), dt, mean_forcing, c_v, n,
+                           offset, i_rate, i_g, i_gd)
+
+
+#: Largest change of any output's stationary variance, relative to that variance, allowed
+#: by dropping directions of a step's noise covariance (far below what any sample or the
+#: 1e-9 agreement of the theory engine can resolve).
+NOISE_DROP_RTOL = 1e-12
+
+
+def _noise_factor(Phi, Qd, C, P):
+    """A factor ``L`` (n, r) of the step's noise covariance, ``L L' = Qd``, with as few
+    columns (normals per step) as the outputs allow.
+
+    ``Qd`` of an integrated white noise is nearly singular: its eigenvalues run down from
+    the roll's acceleration to the instrument's deepest integrals, some below the rounding
+    of ``Qd`` itself (``n eps`` of the largest) or clipped from negative rounding. Those
+    directions are dropped when the stationary covariance they drive changes no output's
+    variance ``diag(C P C')`` by more than :data:`NOISE_DROP_RTOL` of it; otherwise all are
+    kept. That covariance, ``sum_k Phi^k dQ Phi'^k``, is summed by doubling, a sum of
+    positive semidefinite terms that rounds well even where ``Phi`` has poles within 1e-5
+    of 1 (a direct Lyapunov solver can lose most of its digits there).
+    """
+    n = Qd.shape[0]
+    d, w, V = _scaled_eigh(Qd)
+    L = d[:, None] * (V * np.sqrt(w))
+    drop = w <= n * np.finfo(float).eps * w.max()
+    if not drop.any():
+        return L
+    Vd = d[:, None] * V[:, drop]
+    dS = _stationary_sum(Phi, (Vd * w[drop]) @ Vd.T)
+    if dS is None:
+        return L
+    var = np.einsum('ij,jk,ik->i', C, P, C)
+    dvar = np.abs(np.einsum('ij,jk,ik->i', C, dS, C))
+    if np.all(dvar <= NOISE_DROP_RTOL * var):
+        return np.ascontiguousarray(L[:, ~drop])
+    return L
+
+
+def _scaled_eigh(Q):
+    """``(d, w, V)`` with ``Q = D V diag(w) V' D``, ``D = diag(d)`` the square roots of
+    ``Q``'s diagonal: the decomposition is done on the states divided by their sizes, so
+    that its rounding is relative to each state's own (a small instrument error beside the
+    roll keeps its digits), and ``w`` is clipped at 0."""
+    d = np.sqrt(np.clip(np.diag(Q), 0.0, None))
+    d[d == 0] = 1.0
+    Qs = Q / np.outer(d, d)
+    w, V = np.linalg.eigh(0.5 * (Qs + Qs.T))
+    return d, np.clip(w, 0.0, None), V
+
+
+def scaled_sqrt(Q):
+    """A factor ``L`` with ``L L' = Q`` (symmetric positive semidefinite), rounded relative
+    to each state's size (:func:`_scaled_eigh`)."""
+    d, w, V = _scaled_eigh(Q)
+    return d[:, None] * (V * np.sqrt(w))
+
+
+def _stationary_sum(Phi, Q, doublings=64):
+    """``sum_{k >= 0} Phi^k Q Phi'^k`` by doubling (``S += A S A'``, ``A = A A``), or
+    ``None`` when it does not settle (a pole on the unit circle)."""
+    S, A = Q.copy(), Phi.copy()
+    for _ in range(doublings):
+        S_next = S + A @ S @ A.T
+        A = A @ A
+        if np.array_equal(S_next, S) or not np.all(np.isfinite(S_next)):
+            break
+        S = S_next
+    if not (np.all(np.isfinite(S)) and np.max(np.abs(A)) < 1e-3):
+        return None
+    return 0.5 * (S + S.T)
 
 
 def _refuse_undamped(instrument):
@@ -210,52 +278,66 @@ class ExactSimulation:
             c_v = g[1]
             g[1] = 0.0                                # g = gamma - c_v theta'
             Cout = np.vstack([Cout, g, g @ aug.A])
-        self._p = len(self.channels)
+        p = self._p = len(self.channels)
         self.random = roll.is_random
         if self.random:
             Phi, Qd = exact_noise_discretization(aug.A, aug.G, self.dt)
-            self._L0 = psd_sqrt(aug.covariance())
-            self.rec = LinearRecursion(Phi, psd_sqrt(Qd), Cout)
+            P = aug.covariance()
+            self._L0 = scaled_sqrt(P)
+            B = _noise_factor(Phi, Qd, Cout, P)
             mean_f = (stationary_stats(roll, instrument)['_derived'].get('E_product', 0.0)
                       if instrument.product_forcing() is not None else 0.0)
         else:
             Phi = expm(aug.A * self.dt)
-            self.rec = LinearRecursion(Phi, np.zeros((Phi.shape[0], 1)), Cout)
+            B = np.zeros((Phi.shape[0], 0))
             s0 = roll.harmonic_state(self.t0)
             M = steady_state_map(aug.A[:2, :2], aug.proper.A, aug.proper.b)
             self._x0 = np.concatenate([s0, M @ s0])
             from .theory import harmonic_response
             mean_f = (harmonic_response(roll, instrument)['_derived']['E_product']
                       if instrument.product_forcing() is not None else 0.0)
+        # the product stage takes theta' from output 1; the instrument's states follow the
+        # roll's two
+        self._prod = _product_forcing(instrument, aug.proper, self.dt, mean_f, c_v,
+                                      Phi.shape[0], 2, 1, 2 + p, 3 + p)
+        self.rec = CompiledPass(Phi, B, Cout,
+                                product=self._prod.stage if self._prod is not None else None)
         self._x = None
         self._k = 0
-        self._prod = _product_forcing(instrument, aug.proper, self.dt, mean_f, c_v)
+        self._no_input = np.zeros(0)
 
     def next(self, n):
         """The next ``n`` samples as a :class:`SimBlock`."""
         n = int(n)
         t = self.t0 + self.dt * np.arange(self._k, self._k + n)
-        N = self.rec.order
-        y = np.empty((n, self.rec.C.shape[0]))
+        p = self._p
+        roll = np.empty((n, 2))
+        out = np.empty((n, p))
+        prod = self._prod
         if n:
             start = 0
             if self._x is None:
                 if self.random:
-                    self._x = self._L0 @ self.rng.standard_normal(N)
+                    self._x = self._L0 @ standard_normals(self.rng, self.rec.order)
                 else:
-                    self._x = self._x0
-                y[0] = self.rec.C @ self._x
+                    self._x = np.array(self._x0, dtype=float)
+                if prod is not None:
+                    self._x += prod.x0
+                y0 = self.rec.C @ self._x
+                roll[0], out[0] = y0[:2], y0[2:2 + p]
+                if prod is not None:
+                    prod.first(y0[1], y0[2 + p], y0[3 + p])
                 start = 1
             m = n - start
             if m:
-                u = (self.rng.standard_normal((m, N)) if self.random else np.zeros((m, 1)))
-                y[start:], self._x = self.rec.run(u, self._x)
+                outs = ((roll[start:], 0, 2), (out[start:], 2, p))
+                state = prod.state if prod is not None else None
+                if self.random:
+                    self.rec.run_noise(self.rng, self._x, m, outs, state)
+                else:
+                    self.rec.run_window(self._x, self._no_input, (), outs, state, N=m)
         self._k += n
-        p = self._p
-        roll, out = y[:, :2], y[:, 2:2 + p]
-        if self._prod is not None:
-            self._prod.add(roll[:, 1], y[:, 2 + p], y[:, 3 + p], out)
-        return SimBlock(t, roll, np.ascontiguousarray(out), self.channels)
+        return SimBlock(t, roll, out, self.channels)
 
 
 class SampledSimulation:
@@ -329,7 +411,6 @@ class SampledSimulation:
             Dd[p + 1, 2] = cg @ pr.b
             Dd[p + 1, 3] = pr.d[gi, 0]
         self._p = p
-        self.rec = LinearRecursion(Ad, Bin, C, Dd)
         self._D0 = Dd[:, 2:]
         self._init_map = np.zeros((pr.order, 2))
         mean_f = 0.0
@@ -349,15 +430,20 @@ class SampledSimulation:
                 if instrument.product_forcing() is not None:
                     from .theory import harmonic_response
                     mean_f = harmonic_response(roll, instrument)['_derived']['E_product']
-        self._mean_f = mean_f
+        # the product stage takes the sampled theta' (-1) and adds to the channels (from 0)
+        self._prod = _product_forcing(instrument, pr, self.dt, mean_f, self._c_v, pr.order, 0,
+                                      -1, p, p + 1)
+        self.rec = CompiledPass(Ad, Bin, C, Dd,
+                                window=2 if self.reconstruction == 'hermite' else 1,
+                                product=self._prod.stage if self._prod is not None else None)
         self.reset()
 
     def reset(self):
         """Forget the state and the sample history (after a gap in the input)."""
         self._x = None
-        self._hist = None
-        self._prod = _product_forcing(self.instrument, self.proper, self.dt, self._mean_f,
-                                      self._c_v)
+        self._win = None
+        if self._prod is not None:
+            self._prod.reset()
 
     @property
     def started(self):
@@ -383,35 +469,33 @@ class SampledSimulation:
                 raise ValueError(f'rdot should be ({N},), got {rdot.shape}')
         else:
             rdot = np.zeros(N) if rdot is None else np.asarray(rdot, dtype=float).reshape(-1)
-        y = np.empty((N, self.rec.C.shape[0]))
+        p = self._p
+        out = np.empty((N, p))
         if N == 0:
-            return y[:, :self._p]
+            return out
+        prod = self._prod
         start = 0
         if self._x is None:
+            hermite = self.reconstruction == 'hermite'
             s0 = np.array([r[0], rdot[0]])
             self._x = self._init_map @ s0
-            y[0] = self.rec.C @ self._x + self._D0 @ (s0 if self.reconstruction == 'hermite'
-                                                      else np.array([0.0, r[0]]))
-            self._hist = (np.array([r[0]] * 3), rdot[0])
+            if prod is not None:
+                self._x += prod.x0
+            y0 = self.rec.C @ self._x + self._D0 @ (s0 if hermite else np.array([0.0, r[0]]))
+            out[0] = y0[:p]
+            # the stencil's window before the next sample: (r0, r0', r0, r0') for Hermite
+            # (its first half is shifted out), r0 four times for Lagrange (the cubic through
+            # the first samples starts flat)
+            self._win = np.array([r[0], rdot[0]] * 2 if hermite else [r[0]] * 4)
+            if prod is not None:
+                prod.first(rdot[0], y0[p], y0[p + 1])
             start = 1
         if N > start:
-            rr, dd = r[start:], rdot[start:]
-            hist_r, hist_d = self._hist
-            if self.reconstruction == 'hermite':
-                r_prev = np.concatenate([[hist_r[-1]], rr[:-1]])
-                d_prev = np.concatenate([[hist_d], dd[:-1]])
-                u = np.column_stack([r_prev, d_prev, rr, dd])
-            else:
-                full = np.concatenate([hist_r, rr])
-                u = np.column_stack([full[:-3], full[1:-2], full[2:-1], full[3:]])
-            y[start:], self._x = self.rec.run(u, self._x)
-            full_r = np.concatenate([hist_r, rr])[-3:]
-            self._hist = (full_r, dd[-1])
-        p = self._p
-        out = y[:, :p]
-        if self._prod is not None:
-            self._prod.add(rdot, y[:, p], y[:, p + 1], out)
-        return np.ascontiguousarray(out)
+            sigs = ((r[start:], rdot[start:]) if self.reconstruction == 'hermite'
+                    else (r[start:],))
+            self.rec.run_window(self._x, self._win, sigs, ((out[start:], 0, p),),
+                                prod.state if prod is not None else None)
+        return out
 
 
 def simulate(roll, instrument, duration_s, rate_hz, rng, method='exact', block=1 << 18,
