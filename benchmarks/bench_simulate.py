@@ -12,17 +12,18 @@ paths, the time to simulate 1e6 samples is set against
 
 Ratios printed: ``ours / lfilter`` (target: 3 or less) and ``dlsim / ours`` (target: 50 or
 more). "ours" runs the 1e6 samples in calls of 2^18 samples, as ``simulate()`` does;
-"one call" passes them in one call (then its arrays of tens of MB come fresh from the
-system, and their page faults can double the time). Times are the best of ``--repeat``
-runs (dlsim: one run), each on a freshly built simulation whose construction
-(discretization, theory for the initial state, the recursion's decomposition) is not
-timed. The exact path needs one
-normal per state and sample (``n`` normals per step, where the lfilter baseline draws
-one): the column ``normals`` is the time of drawing them alone, a floor of the exact path.
+"one call" passes them in one call. Times are the best of ``--repeat`` rounds (dlsim: one
+run), each round timing ours, ours in one call and lfilter one after the other, so that a
+slow spell of the machine (they are shared) falls on all of them; each run is on a freshly
+built simulation whose construction (discretization, theory for the initial state, the
+compiled pass's tables) is not timed. The exact path draws ``m`` normals per sample (the
+column ``m``, at most the augmented order: directions of the step's noise below its
+rounding are dropped); the column ``normals`` is the time of drawing ``m x 1e6`` of them
+with the same ziggurat, a floor of the exact path.
 
 Usage::
 
-    python benchmarks/bench_simulate.py [--samples 1000000] [--repeat 5] [--rate 100]
+    python benchmarks/bench_simulate.py [--samples 1000000] [--repeat 15] [--rate 100]
                                         [--dlsim-samples N]
 """
 
@@ -40,6 +41,7 @@ from scipy.signal import dlsim, lfilter
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gyro_nodes.core.instruments import MODELS, make_instrument  # noqa: E402
+from gyro_nodes.core.kernel import standard_normals  # noqa: E402
 from gyro_nodes.core.roll import RollGenerator  # noqa: E402
 from gyro_nodes.core.simulate import ExactSimulation, SampledSimulation  # noqa: E402
 from gyro_nodes.core.theory import default_roll_for  # noqa: E402
@@ -48,15 +50,17 @@ from gyro_nodes.core.theory import default_roll_for  # noqa: E402
 BLOCK = 1 << 18
 
 
-def best_of(fn, repeat, setup=None):
-    """Best time of ``fn(setup())`` over ``repeat`` runs; ``setup`` is not timed."""
-    times = []
+def rounds(timed, repeat):
+    """Best time of each ``(fn, setup)`` of ``timed`` over ``repeat`` rounds, each round
+    running all of them once, in order; ``setup()`` (not timed) makes ``fn``'s argument."""
+    best = [float('inf')] * len(timed)
     for _ in range(repeat):
-        arg = setup() if setup is not None else None
-        t0 = time.perf_counter()
-        fn(arg) if setup is not None else fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for i, (fn, setup) in enumerate(timed):
+            arg = setup() if setup is not None else None
+            t0 = time.perf_counter()
+            fn(arg)
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
 
 
 def _filter_of_order(order):
@@ -84,7 +88,7 @@ def bench_model(model, n, rate_hz, repeat, n_dlsim):
     # -- exact path ---------------------------------------------------------------------
     ex = ExactSimulation(roll, inst, dt, np.random.default_rng(0))
     rec = ex.rec
-    order = rec.order
+    order, m = rec.order, rec.m
 
     def new_exact():
         return ExactSimulation(roll, inst, dt, np.random.default_rng(1))
@@ -94,21 +98,22 @@ def bench_model(model, n, rate_hz, repeat, n_dlsim):
             sim.next(min(BLOCK, n - a))
 
     new_exact().next(n)  # warm up
-    t_ours = best_of(exact_blocks, repeat, setup=new_exact)
-    t_one = best_of(lambda sim: sim.next(n), repeat, setup=new_exact)
     b, a = _filter_of_order(order)
     rng = np.random.default_rng(2)
-
-    def lfilter_exact():
-        lfilter(b, a, rng.standard_normal(n))
-
-    t_lf = best_of(lfilter_exact, repeat)
-    t_normals = best_of(lambda: rng.standard_normal((n, order)), repeat)
+    t_ours, t_one, t_lf, t_normals = rounds(
+        [
+            (exact_blocks, new_exact),
+            (lambda sim: sim.next(n), new_exact),
+            (lambda _: lfilter(b, a, rng.standard_normal(n)), None),
+            (lambda _: standard_normals(rng, m * n), None),
+        ],
+        repeat,
+    )
     sys_d = (rec.Phi, rec.Bin, rec.C, np.zeros((rec.C.shape[0], rec.Bin.shape[1])), dt)
     t0 = time.perf_counter()
     dlsim(sys_d, rng.standard_normal((n_dlsim, rec.Bin.shape[1])))
     t_dl = (time.perf_counter() - t0) * n / n_dlsim
-    rows.append((model, 'exact', order, t_ours, t_one, t_lf, t_dl, t_normals))
+    rows.append((model, 'exact', order, m, t_ours, t_one, t_lf, t_dl, t_normals))
 
     # -- sampled path -------------------------------------------------------------------
     _, x = RollGenerator(roll, dt, np.random.default_rng(3)).next(n)
@@ -122,25 +127,30 @@ def bench_model(model, n, rate_hz, repeat, n_dlsim):
             sim.process(r[a : a + BLOCK], None if rd is None else rd[a : a + BLOCK])
 
     new_sampled().process(r, rd)  # warm up
-    t_ours = best_of(sampled_blocks, repeat, setup=new_sampled)
-    t_one = best_of(lambda sim: sim.process(r, rd), repeat, setup=new_sampled)
-    sam = SampledSimulation(inst, dt, base=base, roll=roll)
+    sam = new_sampled()
     srec = sam.rec
     b, a = _filter_of_order(srec.order)
-    t_lf = best_of(lambda: lfilter(b, a, r), repeat)
+    t_ours, t_one, t_lf = rounds(
+        [
+            (sampled_blocks, new_sampled),
+            (lambda sim: sim.process(r, rd), new_sampled),
+            (lambda _: lfilter(b, a, r), None),
+        ],
+        repeat,
+    )
     sys_d = (srec.Phi, srec.Bin, srec.C, srec.Dd, dt)
-    m = n_dlsim + 1
+    k = n_dlsim + 1
     t0 = time.perf_counter()
-    dlsim(sys_d, _stencil(sam, r[:m], None if rd is None else rd[:m]))
+    dlsim(sys_d, _stencil(sam, r[:k], None if rd is None else rd[:k]))
     t_dl = (time.perf_counter() - t0) * n / n_dlsim
-    rows.append((model, 'sampled', srec.order, t_ours, t_one, t_lf, t_dl, None))
+    rows.append((model, 'sampled', srec.order, None, t_ours, t_one, t_lf, t_dl, None))
     return rows
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--samples', type=int, default=1_000_000)
-    ap.add_argument('--repeat', type=int, default=5)
+    ap.add_argument('--repeat', type=int, default=15)
     ap.add_argument('--rate', type=float, default=100.0, help='sample rate, Hz')
     ap.add_argument(
         '--dlsim-samples',
@@ -168,17 +178,22 @@ def main(argv=None):
     load1 = os.getloadavg()[0]
     print(f'# load average (1 min) {load0:.2f} at start, {load1:.2f} at end')
     head = (
-        '| model | path | order | ours (ms) | ours, one call (ms) | lfilter (ms) | '
+        '| model | path | order | m | ours (ms) | ours, one call (ms) | lfilter (ms) | '
         'dlsim (ms) | ours / lfilter | dlsim / ours | normals (ms) |'
     )
     print(head)
-    print('|' + '---|' * 10)
-    for model, path, order, t, one, lf, dl, normals in rows:
+    print('|' + '---|' * 11)
+    for model, path, order, m, t, one, lf, dl, normals in rows:
         nm = f'{normals * 1e3:.1f}' if normals is not None else ''
+        ms = str(m) if m is not None else ''
         print(
-            f'| {model} | {path} | {order} | {t * 1e3:.1f} | {one * 1e3:.1f} | '
+            f'| {model} | {path} | {order} | {ms} | {t * 1e3:.1f} | {one * 1e3:.1f} | '
             f'{lf * 1e3:.1f} | {dl * 1e3:.0f} | {t / lf:.1f} | {dl / t:.0f} | {nm} |'
         )
+    worst = max(t / lf for _, _, _, _, t, _, lf, _, _ in rows)
+    slowest = min(dl / t for _, _, _, _, t, _, _, dl, _ in rows)
+    print(f'# worst ours / lfilter {worst:.2f} (target <= 3); '
+          f'least dlsim / ours {slowest:.0f} (target >= 50)')
 
 
 if __name__ == '__main__':

@@ -17,8 +17,8 @@ statistics of a live run:
 Each offers a sample at a time (``process_sample``, what a node calls per message) and a
 block at a time (``process_block``, what the replay calls), with the same decisions and
 counts. The instrument outputs of a block are bitwise those of its samples one by one
-(:class:`~gyro_nodes.core.recursion.LinearRecursion` does not depend on how its input is
-cut); the statistics agree to rounding (a block is summed by a two-pass formula, single
+(the compiled pass, :class:`~gyro_nodes.core.kernel.CompiledPass`, does not depend on how
+its input is cut); the statistics agree to rounding (a block is summed by a two-pass formula, single
 samples by Welford's update).
 
 ``roll/params`` records (:func:`roll_info_json`, :func:`parse_roll_info`) are parsed here
