@@ -18,8 +18,8 @@ Each offers a sample at a time (``process_sample``, what a node calls per messag
 block at a time (``process_block``, what the replay calls), with the same decisions and
 counts. The instrument outputs of a block are bitwise those of its samples one by one
 (the compiled pass, :class:`~gyro_nodes.core.kernel.CompiledPass`, does not depend on how
-its input is cut); the statistics agree to rounding (a block is summed by a two-pass formula, single
-samples by Welford's update).
+its input is cut); the statistics agree to rounding (a block is summed by a two-pass
+formula, single samples by Welford's update).
 
 ``roll/params`` records (:func:`roll_info_json`, :func:`parse_roll_info`) are parsed here
 too. This module imports no rclpy.
