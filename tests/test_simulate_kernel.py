@@ -5,12 +5,11 @@ import types
 
 import numpy as np
 import pytest
-from scipy.linalg import solve_discrete_lyapunov
 from scipy.stats import chi2, norm
 
 from gyro_nodes.core import _kernels
 from gyro_nodes.core import simulate as simulate_module
-from gyro_nodes.core.instruments import Gyrotachometer, make_instrument
+from gyro_nodes.core.instruments import make_instrument
 from gyro_nodes.core.kernel import (
     CompiledPass,
     ProductStage,
@@ -18,9 +17,9 @@ from gyro_nodes.core.kernel import (
     standard_normals,
     ziggurat_tables,
 )
-from gyro_nodes.core.roll import RollGenerator, RollProcess, exact_noise_discretization
+from gyro_nodes.core.roll import RollGenerator, exact_noise_discretization
 from gyro_nodes.core.simulate import ExactSimulation, SampledSimulation
-from gyro_nodes.core.theory import default_roll_for
+from sim_cases import simulation_cases
 
 #: Agreement of the compiled pass with the plain numpy loop, relative to each output's
 #: largest value over a few thousand samples. Both are the same recursion; the pass
@@ -30,21 +29,11 @@ from gyro_nodes.core.theory import default_roll_for
 RTOL = 1e-11
 
 
-def _cases():
-    for model in ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass'):
-        inst = make_instrument(model)
-        yield model, inst, default_roll_for(inst)
-    inst = Gyrotachometer(T=0.0084, xi=1.0, k=0.02)  # critically damped: a double pole
-    yield 'tachometer xi=1', inst, default_roll_for(inst)
-    inst = make_instrument('gyrocompass', {'Tn': 1200.0, 'zeta_n': 0.1})
-    yield 'compass Tn=1200', inst, default_roll_for(inst)
-    for model in ('gyrostabilizer', 'gyrocompass'):
-        yield f'{model} harmonic', make_instrument(model), RollProcess.from_params(
-            form='harmonic'
-        )
-
-
-CASES = [(label, inst, roll, dt) for label, inst, roll in _cases() for dt in (0.01, 0.1, 1.0)]
+CASES = [
+    (label, inst, roll, dt)
+    for label, inst, roll in simulation_cases()
+    for dt in (0.01, 0.1, 1.0)
+]
 IDS = [f'{c[0]} dt={c[3]}' for c in CASES]
 
 
@@ -286,20 +275,31 @@ def test_normals_stream_splits_and_any_bit_generator():
 # -- the systems the simulations hand to it -----------------------------------------------
 
 
-@pytest.mark.parametrize('label, inst, roll, dt', [c for c in CASES if c[2].is_random],
-                         ids=[i for c, i in zip(CASES, IDS) if c[2].is_random])
+def _power_sum(Phi, Q):
+    """``sum_k Phi^k Q Phi'^k`` by repeated squaring (positive terms, no cancellation)."""
+    S, A = Q, Phi
+    for _ in range(60):
+        S, A = S + A @ S @ A.T, A @ A
+    return S
+
+
+RANDOM = [(c, i) for c, i in zip(CASES, IDS) if c[2].is_random]
+
+
+@pytest.mark.parametrize('label, inst, roll, dt', [c for c, _ in RANDOM],
+                         ids=[i for _, i in RANDOM])
 def test_dropped_noise_directions_change_no_output_variance(label, inst, roll, dt):
-    """The exact path's noise factor drops directions of Qd below its rounding; the
-    stationary variance of every output changes by less than 1e-12 of itself (1e-10 here,
-    the discrete Lyapunov solver's own rounding on these nearly singular systems)."""
+    """The exact path's noise factor B (scaled, with directions of Qd below its rounding
+    dropped): what it leaves out, ``Qd - B B'``, drives a stationary covariance that
+    changes the variance of every output by less than 1e-12 of the theory's."""
     ex = ExactSimulation(roll, inst, dt, np.random.default_rng(0))
     k = ex.rec
     Phi, Qd = exact_noise_discretization(ex.aug.A, ex.aug.G, dt)
-    full = solve_discrete_lyapunov(Phi, Qd, method='bilinear')
-    kept = solve_discrete_lyapunov(Phi, k.Bin @ k.Bin.T, method='bilinear')
-    var_full = np.einsum('ij,jk,ik->i', k.C, full, k.C)
-    var_kept = np.einsum('ij,jk,ik->i', k.C, kept, k.C)
-    assert np.all(np.abs(var_kept - var_full) <= 1e-10 * var_full), label
+    dS = _power_sum(Phi, Qd - k.Bin @ k.Bin.T)
+    P = ex.aug.covariance()
+    var = np.einsum('ij,jk,ik->i', k.C, P, k.C)
+    dvar = np.abs(np.einsum('ij,jk,ik->i', k.C, dS, k.C))
+    assert np.all(dvar <= 1e-12 * var), (label, dvar / var)
     assert k.m <= k.n
 
 

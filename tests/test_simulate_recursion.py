@@ -6,29 +6,18 @@ import pytest
 from scipy.linalg import block_diag, expm
 
 from gyro_nodes.core import recursion
-from gyro_nodes.core.instruments import Gyrotachometer, make_instrument
+from gyro_nodes.core.instruments import make_instrument
 from gyro_nodes.core.recursion import LinearRecursion, propagate
-from gyro_nodes.core.roll import RollGenerator, RollProcess
+from gyro_nodes.core.roll import RollGenerator
 from gyro_nodes.core.simulate import ExactSimulation, SampledSimulation
 from gyro_nodes.core.theory import default_roll_for
+from sim_cases import simulation_cases
 
 #: Agreement with the plain loop, relative to each output channel's largest value over a
 #: few thousand samples. The sections' rounding is of order eps times the conditioning of
 #: the block-diagonalization (bounded by its thresholds) times the number of steps; the
 #: worst case seen over all the systems below is 3.6e-12.
 RTOL = 1e-11
-
-
-def _cases():
-    for model in ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass'):
-        inst = make_instrument(model)
-        yield model, inst, default_roll_for(inst)
-    inst = Gyrotachometer(T=0.0084, xi=1.0, k=0.02)  # critically damped: a double pole
-    yield 'tachometer xi=1', inst, default_roll_for(inst)
-    inst = make_instrument('gyrocompass', {'Tn': 1200.0, 'zeta_n': 0.1})
-    yield 'compass Tn=1200', inst, default_roll_for(inst)
-    inst = make_instrument('gyrostabilizer')
-    yield 'stabilizer harmonic', inst, RollProcess.from_params(form='harmonic')
 
 
 def _stencil(reconstruction, r, rd):
@@ -44,7 +33,7 @@ def _recorded_runs():
     roll generator runs on), with inputs of their kind: the exact path's normals from its
     stationary state, the sampled path's stencil of a real roll."""
     out = []
-    for label, inst, roll in _cases():
+    for label, inst, roll in simulation_cases():
         base = 'rate' if roll.form == 'rate' else 'angle'
         for dt in (0.01, 0.1, 1.0):
             rng = np.random.default_rng(1)

@@ -339,6 +339,25 @@ typedef struct {
     int i_rate, i_g, i_gd;
 } pass_t;
 
+/* Sample k's outputs into their buffers: y[i] = z[yrow[i]], plus ycoef[i] times a state
+ * or an input for a derived output, plus cJ[i] J with a product stage. */
+static inline __attribute__((always_inline)) void
+put_outputs(const pass_t *s, Py_ssize_t k, const double *restrict z, const double *restrict u,
+            int nb, double J)
+{
+    for (int o = 0; o < s->nout; o++) {
+        double *restrict dst = s->out[o] + (size_t)k * s->out_cols[o];
+        const int f = s->out_first[o];
+        for (int j = 0; j < s->out_cols[o]; j++) {
+            double v = z[s->yrow[f + j]];
+            const int e = s->yext[f + j];
+            if (e >= 0)
+                v += s->ycoef[f + j] * (e < 4 * nb ? z[e] : u[e - 4 * nb]);
+            dst[j] = s->prod ? v + s->cJ[f + j] * J : v;
+        }
+    }
+}
+
 static inline __attribute__((always_inline)) void
 run_impl(const pass_t *s, Py_ssize_t N, double *restrict x, double *restrict win,
          double *restrict prev, const int NB)
@@ -407,29 +426,9 @@ run_impl(const pass_t *s, Py_ssize_t N, double *restrict x, double *restrict win
                 Bp = B;
             }
             u[m] = J;
-            for (int o = 0; o < s->nout; o++) {
-                double *restrict dst = s->out[o] + (size_t)k * s->out_cols[o];
-                const int f = s->out_first[o];
-                for (int j = 0; j < s->out_cols[o]; j++) {
-                    double v = z[yrow[f + j]];
-                    const int e = s->yext[f + j];
-                    if (e >= 0)
-                        v += s->ycoef[f + j] * (e < 4 * nb ? z[e] : u[e - 4 * nb]);
-                    dst[j] = v + s->cJ[f + j] * J;
-                }
-            }
+            put_outputs(s, k, z, u, nb, J);
         } else {
-            for (int o = 0; o < s->nout; o++) {
-                double *restrict dst = s->out[o] + (size_t)k * s->out_cols[o];
-                const int f = s->out_first[o];
-                for (int j = 0; j < s->out_cols[o]; j++) {
-                    double v = z[yrow[f + j]];
-                    const int e = s->yext[f + j];
-                    if (e >= 0)
-                        v += s->ycoef[f + j] * (e < 4 * nb ? z[e] : u[e - 4 * nb]);
-                    dst[j] = v;
-                }
-            }
+            put_outputs(s, k, z, u, nb, 0.0);
         }
         double *t = zold;
         zold = z;
