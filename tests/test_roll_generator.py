@@ -13,9 +13,12 @@ import copy
 import numpy as np
 import pytest
 
-from gyro_nodes.core import recursion
 from gyro_nodes.core.errors import ParameterError
 from gyro_nodes.core.roll import RollGenerator, RollProcess
+
+#: Block sizes the splits go around (the compiled pass has no blocks of its own; these
+#: are sizes a caller uses: a message, a few hundred, a few thousand samples).
+_CHUNK, _PIECE = 256, 4096
 
 Z = 4.5
 
@@ -127,9 +130,8 @@ def test_stationary_from_the_first_sample(form, dt):
 
 
 def _split_sizes(rng, total):
-    """Block sizes summing to ``total``: ones, twos, and sizes around the BLAS chunk and the
-    recursion's piece length."""
-    c, piece = recursion._CHUNK, recursion._PIECE
+    """Block sizes summing to ``total``: ones, twos, and sizes around powers of two."""
+    c, piece = _CHUNK, _PIECE
     sizes = [1, 1, 2, 1, 3, c - 1, 1, c, 2, c + 1, 1, 2 * c + 3, 7, piece + 1, 1, piece - 1]
     while sum(sizes) < total:
         sizes.append(int(rng.choice([1, 2, 5, 63, c - 2, c + 5, 3 * c])))
@@ -142,7 +144,7 @@ def _split_sizes(rng, total):
 def test_one_call_equals_any_split(form):
     """``next(a); next(b)`` gives bitwise the samples of ``next(a + b)``."""
     roll = RollProcess.from_params(form=form)
-    total = 2 * recursion._PIECE + 6 * recursion._CHUNK + 1234
+    total = 2 * _PIECE + 6 * _CHUNK + 1234
     whole_t, whole = RollGenerator(roll, 0.1, np.random.default_rng(7), t0=3.0).next(total)
     for trial in range(3):
         sizes = _split_sizes(np.random.default_rng(trial), total)

@@ -5,20 +5,22 @@ import math
 import numpy as np
 import pytest
 
-from gyro_nodes.core import recursion
 from gyro_nodes.core.instruments import MODELS, make_instrument
 from gyro_nodes.core.roll import RollGenerator, RollProcess
 from gyro_nodes.core.simulate import ExactSimulation, SampledSimulation, simulate
 from gyro_nodes.core.theory import default_roll_for, harmonic_response
 
+#: Block sizes the splits go around (the compiled pass has no blocks of its own; these
+#: are sizes a caller uses: a message, a few hundred, a few thousand samples).
+_CHUNK, _PIECE = 256, 4096
+
 HARMONIC = RollProcess.from_params(form='harmonic')  # 10 deg, 0.8 1/s (Rivkin's example)
 
 
 def _sizes(seed, total):
-    """Block sizes summing to ``total``: single samples, sizes around the BLAS chunk and
-    around the recursion's piece length."""
+    """Block sizes summing to ``total``: single samples and sizes around powers of two."""
     rng = np.random.default_rng(seed)
-    c, piece = recursion._CHUNK, recursion._PIECE
+    c, piece = _CHUNK, _PIECE
     sizes = [1, 1, 2, 1, 3, c - 1, 1, c + 1, 1, 2 * c, 5, piece + 3, 1, piece - 2]
     while sum(sizes) < total:
         sizes.append(int(rng.choice([1, 2, 3, 40, c - 7, c + 9, 3 * c + 1])))
@@ -39,7 +41,7 @@ CASES = list(_roll_cases())
 
 @pytest.mark.parametrize('label, inst, roll', CASES, ids=[c[0] for c in CASES])
 def test_exact_simulation_one_call_equals_any_split(label, inst, roll):
-    total = 2 * recursion._PIECE + 5 * recursion._CHUNK + 777
+    total = 2 * _PIECE + 5 * _CHUNK + 777
     whole = ExactSimulation(roll, inst, 0.05, np.random.default_rng(11)).next(total)
     for seed in range(2):
         sim = ExactSimulation(roll, inst, 0.05, np.random.default_rng(11))
@@ -51,7 +53,7 @@ def test_exact_simulation_one_call_equals_any_split(label, inst, roll):
 
 @pytest.mark.parametrize('label, inst, roll', CASES, ids=[c[0] for c in CASES])
 def test_sampled_simulation_one_call_equals_any_split(label, inst, roll):
-    total = 2 * recursion._PIECE + 5 * recursion._CHUNK + 777
+    total = 2 * _PIECE + 5 * _CHUNK + 777
     base = 'rate' if roll.form == 'rate' else 'angle'
     _, x = RollGenerator(roll, 0.01, np.random.default_rng(12)).next(total)
     r, rd = x[:, 0], (x[:, 1] if base == 'angle' else None)

@@ -17,20 +17,22 @@ and optionally a :class:`ProductStage` after it (the compass forcing ``theta'' g
 integrated by parts, see :mod:`gyro_nodes.core.simulate`).
 
 Why compiled. Drawing ``n`` normals per sample with numpy takes about 10 ns each on the
-machines here, and a pass of ``scipy.signal.lfilter`` per decoupled section, plus the
-products around them, cost several times one ``lfilter``; the fused loop draws its normals
-in about 3 ns and touches each sample once (``benchmarks/bench_simulate.py``).
+machines here, and a Python loop costs microseconds a sample; ``scipy.signal.lfilter`` per
+decoupled section of the system (the engine before this one) cost several passes over the
+block and an ill-conditioned decoupling where poles are close. The fused loop draws its
+normals in about 3 ns and touches each sample once (``benchmarks/bench_simulate.py``).
 
 Determinism. Each output is a fixed sequence of IEEE operations on the state that the
 caller carries between calls: one call over ``N`` samples gives bitwise the same numbers
-as any split into calls, on any machine (the build turns off fused multiply-adds). The
-ziggurat's normals are not numpy's ``standard_normal`` numbers: they are another exact
-sampler of the same distribution, fed by the same seeded bit stream.
+as any split into calls, on any machine (every multiply-add is fused explicitly, in one
+instruction where the CPU has FMA and in software where not, and the build keeps the
+compiler from fusing any other). The ziggurat's normals are not numpy's
+``standard_normal`` numbers: they are another exact sampler of the same distribution, fed
+by the same seeded bit stream.
 
-Accuracy. The loop is the plain recursion in the system's own coordinates, the reference
-that :meth:`LinearRecursion._direct <gyro_nodes.core.recursion.LinearRecursion._direct>`
-spells out in Python; :meth:`CompiledPass.reference` is the same loop in numpy, for the
-tests.
+Accuracy. The loop is the plain recursion in the system's own coordinates (no change of
+basis); :meth:`CompiledPass.reference` is the same recursion as a numpy loop, for the
+tests, which hold the two together to 1e-11 of each output's range.
 """
 
 from dataclasses import dataclass

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ParameterError
-from .recursion import LinearRecursion
+from .kernel import CompiledPass, standard_normals
 
 __all__ = ['ROLL_DEFAULTS', 'RollProcess', 'RollGenerator', 'sample_roll']
 
@@ -223,11 +223,23 @@ def exact_noise_discretization(F, G, dt):
     return expm(F * dt), Qd
 
 
-def psd_sqrt(Q):
-    """A factor ``L`` with ``L L' = Q`` for a symmetric positive semidefinite ``Q``."""
-    w, V = np.linalg.eigh(0.5 * (Q + Q.T))
-    w = np.clip(w, 0.0, None)
-    return V * np.sqrt(w)
+def scaled_eigh(Q):
+    """``(d, w, V)`` with ``Q = D V diag(w) V' D``, ``D = diag(d)`` the square roots of
+    ``Q``'s diagonal: the decomposition is done on the states divided by their sizes, so
+    that its rounding is relative to each state's own (a small instrument error beside the
+    roll keeps its digits), and ``w`` is clipped at 0."""
+    d = np.sqrt(np.clip(np.diag(Q), 0.0, None))
+    d[d == 0] = 1.0
+    Qs = Q / np.outer(d, d)
+    w, V = np.linalg.eigh(0.5 * (Qs + Qs.T))
+    return d, np.clip(w, 0.0, None), V
+
+
+def scaled_sqrt(Q):
+    """A factor ``L`` with ``L L' = Q`` (symmetric positive semidefinite), rounded relative
+    to each state's size (:func:`scaled_eigh`)."""
+    d, w, V = scaled_eigh(Q)
+    return d[:, None] * (V * np.sqrt(w))
 
 
 class RollGenerator:
@@ -258,11 +270,12 @@ class RollGenerator:
         if roll.is_random:
             F, G = roll.shaping_filter()
             self.Phi, Qd = exact_noise_discretization(F, G, self.dt)
-            self._Lq = psd_sqrt(Qd)
-            self._L0 = psd_sqrt(roll.stationary_covariance())
-            # x[k] = Phi x[k-1] + Lq z[k]: kept across calls, so that it continues from its
-            # exact internal state (the split of the samples into calls changes no bit)
-            self._rec = LinearRecursion(self.Phi, self._Lq)
+            self._Lq = scaled_sqrt(Qd)
+            self._L0 = scaled_sqrt(roll.stationary_covariance())
+            # x[k] = Phi x[k-1] + Lq z[k], z[k] two standard normals from the ziggurat, in
+            # one compiled pass (gyro_nodes.core.kernel) that carries x across calls: the
+            # split of the samples into calls changes no bit
+            self._rec = CompiledPass(self.Phi, self._Lq, np.eye(2))
             self._x = None
 
     @property
@@ -281,17 +294,13 @@ class RollGenerator:
         x = np.empty((n, 2))
         if n == 0:
             return t, x
-        z = self.rng.standard_normal((n, 2))
         start = 0
         if self._x is None:
-            x[0] = self._L0 @ z[0]
-            prev = x[0].copy()
+            self._x = self._L0 @ standard_normals(self.rng, 2)
+            x[0] = self._x
             start = 1
-        else:
-            prev = self._x
         if n > start:
-            x[start:], prev = self._rec.run(z[start:], prev)
-        self._x = prev
+            self._rec.run_noise(self.rng, self._x, n - start, ((x[start:], 0, 2),))
         self._k += n
         return t, x
 

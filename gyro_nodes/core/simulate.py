@@ -31,7 +31,7 @@ from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .errors import InfiniteVarianceError, ParameterError
 from .kernel import CompiledPass, ProductStage, ProductState, standard_normals
-from .roll import RollGenerator, exact_noise_discretization
+from .roll import RollGenerator, exact_noise_discretization, scaled_eigh, scaled_sqrt
 from .theory import AugmentedSystem, stationary_stats, steady_state_map
 
 __all__ = ['SimBlock', 'ExactSimulation', 'SampledSimulation', 'simulate', 'hermite_map',
@@ -182,7 +182,7 @@ def _noise_factor(Phi, Qd, C, P):
     of 1 (a direct Lyapunov solver can lose most of its digits there).
     """
     n = Qd.shape[0]
-    d, w, V = _scaled_eigh(Qd)
+    d, w, V = scaled_eigh(Qd)
     L = d[:, None] * (V * np.sqrt(w))
     drop = w <= n * np.finfo(float).eps * w.max()
     if not drop.any():
@@ -196,25 +196,6 @@ def _noise_factor(Phi, Qd, C, P):
     if np.all(dvar <= NOISE_DROP_RTOL * var):
         return np.ascontiguousarray(L[:, ~drop])
     return L
-
-
-def _scaled_eigh(Q):
-    """``(d, w, V)`` with ``Q = D V diag(w) V' D``, ``D = diag(d)`` the square roots of
-    ``Q``'s diagonal: the decomposition is done on the states divided by their sizes, so
-    that its rounding is relative to each state's own (a small instrument error beside the
-    roll keeps its digits), and ``w`` is clipped at 0."""
-    d = np.sqrt(np.clip(np.diag(Q), 0.0, None))
-    d[d == 0] = 1.0
-    Qs = Q / np.outer(d, d)
-    w, V = np.linalg.eigh(0.5 * (Qs + Qs.T))
-    return d, np.clip(w, 0.0, None), V
-
-
-def scaled_sqrt(Q):
-    """A factor ``L`` with ``L L' = Q`` (symmetric positive semidefinite), rounded relative
-    to each state's size (:func:`_scaled_eigh`)."""
-    d, w, V = _scaled_eigh(Q)
-    return d[:, None] * (V * np.sqrt(w))
 
 
 def _stationary_sum(Phi, Q, doublings=64):
