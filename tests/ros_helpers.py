@@ -1,8 +1,15 @@
 """Helpers of the node tests that need no fixture; importing this module imports no rclpy."""
 
+import os
+import signal
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-__all__ = ['spin_until']
+__all__ = ['spin_until', 'process_env', 'start_process', 'stop_processes']
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def spin_until(executor, predicate, timeout_s, *, step_s=0.05):
@@ -45,3 +52,47 @@ def spin_until(executor, predicate, timeout_s, *, step_s=0.05):
             return False
         executor.spin_once(timeout_sec=min(step_s, remaining_s))
     return True
+
+
+def process_env():
+    """The environment of a node process: loopback only, the checkout first on the path,
+    unbuffered output (this session's ``ROS_DOMAIN_ID`` comes with ``os.environ``)."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
+    )
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def start_process(tmp_path, name, module, *args):
+    """``python -m module args`` from the checkout, its output in ``tmp_path/name.log``
+    (``proc.log_path``)."""
+    log = open(tmp_path / f'{name}.log', 'w')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', module, *args],
+        env=process_env(),
+        cwd=REPO,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    proc.log, proc.log_path = log, tmp_path / f'{name}.log'
+    return proc
+
+
+def stop_processes(procs, timeout=20.0):
+    """SIGINT to each process still running, then wait; ``{module: exit code or 'killed'}``."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    codes = {}
+    for p in procs:
+        try:
+            codes[p.args[2]] = p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            codes[p.args[2]] = 'killed'
+        p.log.close()
+    return codes

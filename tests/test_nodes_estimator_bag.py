@@ -7,16 +7,13 @@ a broken one that ``gyro-errors bag recover`` rebuilds, losing at most the chunk
 """
 
 import math
-import os
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from ros_helpers import start_process, stop_processes
+
 TIMEOUT = 30.0
 T0 = 1_700_000_000_000_000_000
 NS = 1_000_000_000
@@ -158,42 +155,6 @@ def test_estimator_refuses_a_bag_path_in_use(ros_context, tmp_path):
 # ------------------------------------------------------------------------------------------
 # processes
 # ------------------------------------------------------------------------------------------
-def _env():
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
-    )
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
-def _start(tmp_path, name, module, *args):
-    log = open(tmp_path / f'{name}.log', 'w')
-    proc = subprocess.Popen(
-        [sys.executable, '-m', module, *args],
-        env=_env(),
-        cwd=REPO,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    proc.log, proc.log_path = log, tmp_path / f'{name}.log'
-    return proc
-
-
-def _stop(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-        p.log.close()
-
-
 CHUNK_S = 0.5
 RATE_HZ = 50.0
 
@@ -209,9 +170,11 @@ def _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path):
     ns = f'/{unique_topic}'
     ros = ['--ros-args', '-r', f'__ns:={ns}']
     procs = [
-        _start(tmp_path, 'gyrostabilizer', 'gyro_nodes.nodes.instrument', 'gyrostabilizer', *ros)
+        start_process(
+            tmp_path, 'gyrostabilizer', 'gyro_nodes.nodes.instrument', 'gyrostabilizer', *ros
+        )
     ]
-    est = _start(
+    est = start_process(
         tmp_path,
         'error_estimator',
         'gyro_nodes.nodes.error_estimator',
@@ -229,7 +192,7 @@ def _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path):
     )
     procs.append(est)
     procs.append(
-        _start(
+        start_process(
             tmp_path,
             'roll_generator',
             'gyro_nodes.nodes.roll_generator',
@@ -303,7 +266,7 @@ def test_signal_mid_run_leaves_a_complete_bag(
         assert est.wait(20) == 0, est.log_path.read_text()
         seen = list(outs)
     finally:
-        _stop(procs)
+        stop_processes(procs)
     bag = tmp_path / 'bag'
     with BagReader(bag) as r:  # complete: footer, summary, indexes; every chunk checks
         counts = {t.name: t.count for t in r.topics()}
@@ -334,7 +297,7 @@ def test_sigkill_then_recover_loses_at_most_the_chunk_in_progress(
         seen = list(outs)  # what the estimator could have received by then
         assert est.returncode == -signal.SIGKILL
     finally:
-        _stop(procs)
+        stop_processes(procs)
     bag = tmp_path / 'bag'
     with pytest.raises(BagCorruptError, match='gyro-errors bag recover'):
         BagReader(bag)

@@ -6,56 +6,16 @@ is stopped with SIGINT, after which it must exit with 0.
 """
 
 import math
-import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from ros_helpers import process_env, start_process, stop_processes
+
 REPO = Path(__file__).resolve().parents[1]
 TIMEOUT = 60.0
-
-
-def _env():
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
-    )
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
-def _start(tmp_path, name, module, *args):
-    log = open(tmp_path / f'{name}.log', 'w')
-    proc = subprocess.Popen(
-        [sys.executable, '-m', module, *args],
-        env=_env(),
-        cwd=REPO,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    proc.log_path = tmp_path / f'{name}.log'
-    proc.log = log
-    return proc
-
-
-def _stop(procs, timeout=20.0):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    codes = {}
-    for p in procs:
-        try:
-            codes[p.args[2]] = p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-            codes[p.args[2]] = 'killed'
-        p.log.close()
-    return codes
 
 
 @pytest.mark.slow
@@ -68,7 +28,7 @@ def test_suite_as_separate_processes(
     ns = f'/{unique_topic}'
     ros = ['--ros-args', '-r', f'__ns:={ns}']
     procs = [
-        _start(
+        start_process(
             tmp_path,
             'roll_generator',
             'gyro_nodes.nodes.roll_generator',
@@ -80,9 +40,9 @@ def test_suite_as_separate_processes(
         )
     ]
     for model in ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass'):
-        procs.append(_start(tmp_path, model, 'gyro_nodes.nodes.instrument', model, *ros))
+        procs.append(start_process(tmp_path, model, 'gyro_nodes.nodes.instrument', model, *ros))
     procs.append(
-        _start(
+        start_process(
             tmp_path,
             'error_estimator',
             'gyro_nodes.nodes.error_estimator',
@@ -119,7 +79,7 @@ def test_suite_as_separate_processes(
             assert int(d['rejected']) == 0, name
             assert float(d['std']) > 0 and float(d['theory_std']) > 0, name
     finally:
-        codes = _stop(procs)
+        codes = stop_processes(procs)
     logs = {p.args[2]: p.log_path.read_text() for p in procs}
     assert all(c == 0 for c in codes.values()), f'exit codes {codes}; logs {logs}'
 
@@ -139,7 +99,7 @@ def test_suite_as_separate_processes(
 def test_bad_parameter_stops_the_executable(module, args, match, unique_topic):
     result = subprocess.run(
         [sys.executable, '-m', module, *args, '-r', f'__ns:=/{unique_topic}'],
-        env=_env(),
+        env=process_env(),
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -153,7 +113,7 @@ def test_bad_parameter_stops_the_executable(module, args, match, unique_topic):
 def test_instrument_module_needs_a_model():
     result = subprocess.run(
         [sys.executable, '-m', 'gyro_nodes.nodes.instrument'],
-        env=_env(),
+        env=process_env(),
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -170,7 +130,7 @@ def test_executables_exit_cleanly_on_sigint(
 
     from gyro_nodes.nodes._common import QOS_LATCHED
 
-    p = _start(
+    p = start_process(
         tmp_path,
         'gen',
         'gyro_nodes.nodes.roll_generator',
@@ -188,5 +148,5 @@ def test_executables_exit_cleanly_on_sigint(
         assert spin_until(ros_executor, lambda: got or p.poll() is not None, TIMEOUT)
         assert got, p.log_path.read_text()
     finally:
-        codes = _stop([p])
+        codes = stop_processes([p])
     assert codes == {'gyro_nodes.nodes.roll_generator': 0}, p.log_path.read_text()
