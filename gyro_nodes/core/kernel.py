@@ -48,18 +48,6 @@ __all__ = ['CompiledPass', 'ProductStage', 'ProductState', 'standard_normals',
 MAX_DIM = 32
 
 
-def _pad4(n):
-    return (n + 3) & ~3
-
-
-def _columns(M, rows_padded):
-    """``M`` (rows, cols) as its columns, each zero-padded to ``rows_padded``, contiguous."""
-    M = np.asarray(M, dtype=float)
-    out = np.zeros((M.shape[1], rows_padded))
-    out[:, :M.shape[0]] = M.T
-    return out
-
-
 def _derived_outputs(C, D, keep):
     """``{i: (j, 'state' or 'input', index, coef)}``: outputs ``i`` whose rows of ``(C, D)``
     are those of a later, computed output ``j`` except for one entry, exactly; ``keep``:
