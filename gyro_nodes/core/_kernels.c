@@ -11,14 +11,15 @@
  *
  *    whose input u[k] is either m fresh standard normals (the exact path) or a window of
  *    the last samples of one or two signals (the sampled path's interpolation stencil),
- *    optionally followed by the compass's product stage (the forcing theta'' gamma
- *    integrated by parts, driving a second linear system whose outputs are added to y).
+ *    optionally with the compass's product stage: the forcing theta'' gamma integrated
+ *    by parts from this step's outputs, J[k], which is one more input of the next step.
  *
  * Determinism: every output is a fixed sequence of IEEE operations on the state carried
  * between calls, independent of N, of the alignment of the buffers and of the machine's
  * vector width (the products are vectorized across rows, never reassociated within a
- * row, and the build disables contraction into fused multiply-adds), so one call over N
- * samples gives bitwise the same numbers as any split of them into calls.
+ * row; every multiply-add is fused explicitly, by the FMA instruction or in software, and
+ * the build keeps the compiler from fusing any other), so one call over N samples gives
+ * bitwise the same numbers as any split of them into calls, on any machine.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -314,7 +315,7 @@ step_dense(const double *restrict S, const int *restrict mask, int mi, int n,
 }
 
 typedef struct {
-    int n, m, P;         /* states, inputs, outputs */
+    int n, m;            /* states, inputs */
     blocks_t S;          /* rows of z: the new state and the outputs, in the order below */
     const double *dense; /* or, for at most MAXDENSE blocks, S's mi + n dense columns */
     const int *mask;     /* and for each, the blocks where it is not zero */
@@ -527,7 +528,6 @@ static PyObject *py_run(PyObject *self, PyObject *args)
     memset(&s, 0, sizeof s);
     s.n = n;
     s.m = m;
-    s.P = P;
     s.q = q;
     int nb = 0;
     buf_t bnu, bnx, bcol, bval, bdense, bmask, bxrow, byrow, byext, bycoef, bx, bwin, bsig[2],

@@ -13,8 +13,9 @@ over a block of samples in one pass of C (``_kernels.c``), with the input ``u[k]
   path's interpolation stencil, ``(r[k-1], r'[k-1], r[k], r'[k])`` for Hermite,
   ``(r[k-3], ..., r[k])`` for Lagrange), so that the stencil is never built in memory;
 
-and optionally a :class:`ProductStage` after it (the compass forcing ``theta'' gamma``
-integrated by parts, see :mod:`gyro_nodes.core.simulate`).
+and optionally a :class:`ProductStage`: the compass forcing ``theta'' gamma`` integrated by
+parts from each step's outputs (see :mod:`gyro_nodes.core.simulate`), one more input of the
+step after it.
 
 Why compiled. Drawing ``n`` normals per sample with numpy takes about 10 ns each on the
 machines here, and a Python loop costs microseconds a sample; ``scipy.signal.lfilter`` per
