@@ -26,7 +26,6 @@ import json
 import math
 import sys
 from dataclasses import dataclass
-from decimal import Decimal
 from typing import Callable, Union
 
 import numpy as np
@@ -555,143 +554,14 @@ def run_design(args):
 # ----------------------------------------------------------------------------------
 # reproduce
 # ----------------------------------------------------------------------------------
-def _half_unit(text):
-    """Half a unit in the last printed digit of a decimal string ('118.80' -> 0.005)."""
-    return 0.5 * 10.0 ** Decimal(text).as_tuple().exponent
-
-
 def reproduce_rows():
-    """Every number of the two papers, as MODELS.md gives it, beside the engine's value.
+    """Every printed number of the two papers beside the engine's value.
 
-    Returns
-    -------
-    list of dict
-        ``paper``, ``model``, ``quantity``, ``units``; ``printed`` (the paper's text) and
-        ``reference`` (the verified value of MODELS.md, as text; None where MODELS.md has
-        none); ``computed`` (by the engine: Lyapunov theory, harmonic response, model
-        formulas); ``check`` and ``check_method`` (a second, independent route where one
-        exists: the closed forms and Phillips integrals); ``agrees`` (``computed`` within half
-        a unit of the reference's last digit); ``note`` (why the printed value differs).
+    See :func:`gyro_nodes.papers.reproduce_rows`.
     """
-    from .core import RollProcess, harmonic_response, make_instrument, stationary_stats
-    from .core import closed_forms as cf
+    from .papers import reproduce_rows as rows
 
-    rows = []
-
-    def row(paper, model, quantity, units, printed, reference, computed, check=None,
-            check_method=None, note=''):
-        agrees = None
-        if reference is not None:
-            agrees = bool(abs(computed - float(reference)) <= _half_unit(reference))
-        rows.append({'paper': paper, 'model': model, 'quantity': quantity, 'units': units,
-                     'printed': printed, 'reference': reference, 'computed': computed,
-                     'check': check, 'check_method': check_method, 'agrees': agrees,
-                     'note': note})
-
-    # -- Rivkin 1989: gyrotachometer (MODELS.md 2.1) ---------------------------------
-    R = 'Rivkin 1989'
-    tach = make_instrument('gyrotachometer')
-    p = tach.as_dict()
-    for q, units, ref in (('n', '1/s', '118.80'), ('T', 's', '0.0084173'),
-                          ('k', 's', '0.020648'), ('xi', '', '0.61326')):
-        row(R, 'gyrotachometer', q, units, ref, ref, p[q])
-    reg = RollProcess.from_params(form='harmonic')       # theta0 = 10 deg, w = 0.8
-    row(R, 'gyrotachometer', 'w (regular roll, period 8 s)', '1/s', '0.8', '0.8', reg.omega,
-        note='the paper rounds 2 pi / 8 s = 0.785 to 0.8; MODELS.md and this engine use 0.8')
-    hr = harmonic_response(reg, tach)
-    u_x0 = hr['reading']['amplitude'] / tach.harmonic_factors(reg.omega, 1.0)['gamma']
-    row(R, 'gyrotachometer', 'u_x0 = theta0 w', '1/s', '0.14', '0.13963', u_x0,
-        reg.amplitude * reg.omega, 'theta0 w of the regular roll',
-        note='the paper rounds u_x0 = theta0 w = 0.13963 to 0.14')
-    e0 = tach.harmonic_factors(reg.omega, u_x0)['e0']
-    e0_rounded = tach.harmonic_factors(reg.omega, 0.14)['e0']
-    row(R, 'gyrotachometer', 'e_0 = u_x0 sin(phi)', '1/s', '11.56e-4', '1.1532e-3', e0,
-        cf.harmonic_tachometer(p['T'], p['xi'], p['k'], reg.omega, u_x0)['e0'],
-        'closed form (harmonic_tachometer)',
-        note=f'the paper computes e_0 from the rounded u_x0 = 0.14, which gives '
-        f'{e0_rounded:.4e} (the engine with u_x0 = 0.14)')
-    rate = RollProcess.from_params(form='rate')
-    st = stationary_stats(rate, tach)['error']
-    De_cf = cf.rivkin_error_variance(rate.variance, rate.mu, rate.lam, p['T'], p['xi'])
-    row(R, 'gyrotachometer', 'D[e] (rate-form roll)', '1/s^2', '1.5315e-7', '1.5315e-7',
-        st['variance'], De_cf, 'Rivkin 4.11 closed form')
-    row(R, 'gyrotachometer', 'sigma_e', '1/s', '3.913e-4', '3.913e-4', st['std'],
-        math.sqrt(De_cf), 'sqrt of Rivkin 4.11')
-
-    # -- Roitenberg 1960: gyrostabilizer (MODELS.md 2.2) -----------------------------
-    Ro = 'Roitenberg 1960'
-    stab = make_instrument('gyrostabilizer')
-    angle = RollProcess.from_params(form='angle')
-    row(Ro, 'gyrostabilizer', 'q = H / sqrt(A B)', '1/s', '21.213', '21.213',
-        stab.as_dict()['q'])
-    sa = stationary_stats(angle, stab)['alpha']
-    Da_cf = cf.stabilizer_alpha_variance(angle, stab)
-    row(Ro, 'gyrostabilizer', 'D[alpha]', 'rad^2', '0.603e-6', '5.874e-7', sa['variance'],
-        Da_cf, 'Phillips I5 (Roitenberg 1.22)',
-        note='an arithmetic slip in the paper: the Lyapunov equation, the Phillips integral '
-        'I5 and quadrature all give 5.874e-7 (MODELS.md 2.2)')
-    row(Ro, 'gyrostabilizer', 'sigma_alpha', 'rad', '7.664e-4', '7.664e-4', sa['std'],
-        math.sqrt(Da_cf), 'sqrt of Phillips I5')
-    row(Ro, 'gyrostabilizer', 'sigma_alpha', 'arcmin', '2.63', '2.63', sa['std'] * ARCMIN,
-        math.sqrt(Da_cf) * ARCMIN, 'sqrt of Phillips I5')
-
-    # -- Roitenberg 1960: gyro-pendulum (MODELS.md 2.3) ------------------------------
-    pend_exact = make_instrument('gyropendulum')
-    row(Ro, 'gyropendulum', 'a_H = lP_H r / g', 's', '0.006', '0.00612',
-        pend_exact.params['a_H'],
-        note='the paper rounds a_H = 0.00612 to 0.006 and uses 0.006 in the numbers below, '
-        'as they are computed here; the default of the engine is the exact lP_H r / g')
-    pend = make_instrument('gyropendulum', {'a_H': 0.006})
-    pd = pend.as_dict()
-    row(Ro, 'gyropendulum', 'k = sqrt(x_H lP_H)', '1/s', '0.02', '0.02', pd['k'])
-    row(Ro, 'gyropendulum', 'period 2 pi / k', 's', '314', '314', pd['period_s'])
-    row(Ro, 'gyropendulum', 'zeta', '1/s', '0.01', '0.01', pd['zeta'])
-    sp = stationary_stats(angle, pend)['alpha']
-    Dp_cf = cf.pendulum_variances(angle, pend)['alpha']
-    row(Ro, 'gyropendulum', 'D[alpha] (a_H = 0.006)', 'rad^2', '4.365e-10', '4.365e-10',
-        sp['variance'], Dp_cf, 'Phillips I4 (Roitenberg 2.20)')
-    row(Ro, 'gyropendulum', 'sigma_alpha (a_H = 0.006)', 'rad', '2.089e-5', '2.089e-5',
-        sp['std'], math.sqrt(Dp_cf), 'sqrt of Phillips I4')
-    row(Ro, 'gyropendulum', 'sigma_alpha (a_H = 0.006)', 'arcsec', '4.3', '4.3',
-        sp['std'] * ARCSEC, math.sqrt(Dp_cf) * ARCSEC, 'sqrt of Phillips I4')
-
-    # -- Roitenberg 1960: gyrocompass (MODELS.md 2.4) --------------------------------
-    comp = make_instrument('gyrocompass')            # Tn = 0.5 s, zeta = 0.2 n
-    cp = comp.params
-    k_of_period = make_instrument('gyrocompass', {'Tk': 84.4 * 60.0}).params['k']
-    row(Ro, 'gyrocompass', 'k = 2 pi / (84.4 min)', '1/s', '1.24e-3', '1.24e-3', k_of_period,
-        note=f'the paper gives the period 84.4 min and k rounded to 1.24e-3; with k = 1.24e-3, '
-        f'as used here, the period is {cp["Tk"] / 60.0:.2f} min')
-    a = cf.compass_a(angle.mu, angle.nu, angle.variance, cp['k'], cp['lat_deg'], cp['r'],
-                     cp['g'], cp['U'])
-    sin2psi = math.sin(2.0 * math.radians(cp['psi_deg']))
-    sc = stationary_stats(angle, comp)
-    # the engine's x* (Lyapunov, Stratonovich product mean) over a sin(2 psi): I4 by a route
-    # that shares nothing with the I4 formula
-    I4_engine = sc['deviation']['mean'] / (a * sin2psi)
-    x_engine = sc['deviation']['mean']
-    a_check = x_engine / (cf.compass_I4(angle.mu, angle.nu, cp['n'], cp['zeta']) * sin2psi)
-    row(Ro, 'gyrocompass', 'a', 'rad s', '-0.1846', '-0.1846', a, a_check,
-        'engine x* / (I4 sin 2psi) at Tn = 0.5 s')
-    slow = make_instrument('gyrocompass', {'Tn': 1200.0, 'zeta': 0.0})
-    I4_slow = cf.compass_I4(angle.mu, angle.nu, slow.params['n'], 0.0)
-    I4_slow_q = cf.spectral_compass_I4(angle.mu, angle.nu, slow.params['n'], 1e-9)
-    row(Ro, 'gyrocompass', 'I4 (Tn = 1200 s, zeta = 0)', '1/s', '-6.854e-5', '-6.854e-5',
-        I4_slow, I4_slow_q, 'quadrature of the cross-spectrum at zeta = 1e-9 (limit 0+)')
-    I4_fast = cf.compass_I4(angle.mu, angle.nu, cp['n'], cp['zeta'])
-    row(Ro, 'gyrocompass', 'I4 (Tn = 0.5 s, zeta = 0.2 n)', '1/s', '2.762', '2.762', I4_fast,
-        I4_engine, 'engine x* / (a sin 2psi): Lyapunov with the Stratonovich product')
-    row(Ro, 'gyrocompass', 'x* = a I4 sin(2 psi) (Tn = 0.5 s, psi = 45 deg)', 'rad', None,
-        None, x_engine, cf.compass_mean_deviation(angle, comp), 'closed form a I4 sin(2 psi)')
-    sign = cf.compass_I4_sign_change(angle.mu, angle.nu, 0.0)
-    n0 = angle.nu**2 / math.sqrt(angle.nu**2 - 4.0 * angle.mu**2)
-    row(Ro, 'gyrocompass', 'Tn where I4 changes sign (zeta = 0)', 's', None, None,
-        sign['Tn'][0] if sign['Tn'] else None, 2.0 * math.pi / n0,
-        'n^2 = nu^4 / (nu^2 - 4 mu^2)',
-        note='where I4 changes sign is not what the printed paper says (MODELS.md 2.4): '
-        'derived from the numerator of I4 at zeta = 0, n^2 ((nu^2 - 4 mu^2) n^2 - nu^4); '
-        'I4 < 0 for longer periods (the practical compass), > 0 for shorter')
-    return rows
+    return rows()
 
 
 def _configure_reproduce(p):
@@ -699,30 +569,61 @@ def _configure_reproduce(p):
 
 
 def _render_reproduce(doc):
-    rows, notes = [], []
+    from .papers import KINDS
+
+    notes, main, table, inputs = [], [], {}, []
+
+    def mark(r):
+        if r['kind'] == 'rounding' and (r['table'] is None or r['reference'] is None):
+            return ''
+        reason = r['reason']
+        if r['table'] is not None and r['reference'] is not None:
+            reason += f' (MODELS.md check value {r["reference"]})'
+        notes.append(f'{r["paper"]}, {r["source"]}, {r["quantity"]}: {r["kind"]}: {reason}')
+        return f'[{len(notes)}]'
+
     for r in doc['rows']:
-        mark = ''
-        if r['note']:
-            notes.append(r['note'])
-            mark = f'[{len(notes)}]'
-        rows.append([r['model'], r['quantity'], r['units'], r['printed'] or '-',
-                     r['reference'] or '-', r['computed'], r['check'],
-                     '-' if r['agrees'] is None else r['agrees'], mark])
-    headers = ['model', 'quantity', 'units', 'printed', 'reference', 'computed', 'check',
-               'agrees', 'note']
-    text = ('Numbers of Rivkin (1989) and Roitenberg (1960): printed, verified (MODELS.md), '
-            'computed here\n\n' + _table(headers, rows) + '\n')
-    text += '\n'.join(f'[{i}] {n}' for i, n in enumerate(notes, 1))
-    text += '\n\nall computed values agree with the references: ' + (
+        if r['kind'] == 'input':
+            inputs.append(f'{r["quantity"]} = {r["printed"]} {r["units"]}'.rstrip())
+        elif r['table'] is not None:
+            table.setdefault(r['table']['Tn_s'], {})[r['table']['column']] = r
+        else:
+            main.append([r['paper'], r['source'], r['quantity'], r['units'], r['printed'],
+                         r['computed'], r['reference'] or '-', r['kind'], mark(r)])
+    text = ('Numbers printed in Rivkin (1989) and Roitenberg (1960), the values computed here '
+            'and why they differ\n\n')
+    text += _table(['paper', 'source', 'quantity', 'units', 'printed', 'computed',
+                    'MODELS.md', 'reason', 'note'], main)
+    rows = []
+    for Tn, cols in table.items():
+        z0, z2 = cols['zeta = 0'], cols['zeta = 0.2 n']
+        rows.append([Tn, z0['printed'], z0['computed'], z0['kind'], mark(z0), z2['printed'],
+                     z2['computed'], z2['kind'], mark(z2)])
+    text += ('\n\nRoitenberg (1960), section 3, the table of I4 (1/s) against T_n = 2 pi / n, '
+             'computed by (3.21), checked by quadrature of the cross-spectrum\n\n')
+    text += _table(['Tn (s)', 'zeta = 0', 'computed', 'reason', 'note', 'zeta = 0.2 n',
+                    'computed', 'reason', 'note'], rows)
+    text += '\n\nparameters used as printed: ' + '; '.join(inputs)
+    text += '\n\nreasons:\n' + '\n'.join(f'  {k}: {v}' for k, v in KINDS.items())
+    text += '\n\nnotes:\n' + '\n'.join(f'[{i}] {n}' for i, n in enumerate(notes, 1))
+    text += '\n\nread from the OCR text of the originals:\n' + '\n'.join(
+        f'- {t}' for t in doc['interpretations'])
+    text += '\n\nevery printed value explained by its reason: ' + (
+        'yes' if doc['all_consistent'] else 'NO')
+    text += '\nall computed values agree with the references: ' + (
         'yes' if doc['all_agree'] else 'NO')
     return text
 
 
 def run_reproduce(args):
+    from .papers import INTERPRETATIONS, KINDS
+
     rows = reproduce_rows()
-    doc = {'rows': rows, 'all_agree': all(r['agrees'] is not False for r in rows)}
+    doc = {'rows': rows, 'kinds': KINDS, 'interpretations': INTERPRETATIONS,
+           'all_agree': all(r['agrees'] is not False for r in rows),
+           'all_consistent': all(r['consistent'] for r in rows)}
     _emit(args, doc, _render_reproduce)
-    return 0 if doc['all_agree'] else 1
+    return 0 if doc['all_agree'] and doc['all_consistent'] else 1
 
 
 # ----------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -384,43 +385,49 @@ def test_design_empty_and_text(capsys):
 
 # -- reproduce -------------------------------------------------------------------------
 
-# Every number of the papers as MODELS.md prints it (sections 2.1-2.4), and, where the
-# paper's printed value differs, the verified value.
-PAPER_NUMBERS = [
-    '118.80', '0.0084173', '0.020648', '0.61326', '0.8', '0.14', '0.13963', '11.56e-4',
-    '1.1532e-3', '1.5315e-7', '3.913e-4',
-    '21.213', '0.603e-6', '5.874e-7', '7.664e-4', '2.63',
-    '0.006', '0.00612', '0.02', '314', '0.01', '4.365e-10', '2.089e-5', '4.3',
-    '1.24e-3', '-0.1846', '-6.854e-5', '2.762',
+# Every check value of MODELS.md (sections 2.1-2.4) stands in the reference column, and the
+# papers' own printed values (tests/test_papers.py checks them against the originals) in
+# the printed column.
+MODELS_NUMBERS = [
+    '118.80', '0.0084173', '0.020648', '0.61326', '0.8', '0.13963', '1.1532e-3',
+    '1.5315e-7', '3.913e-4', '21.213', '5.874e-7', '7.664e-4', '2.63', '0.00612', '0.02',
+    '314', '0.01', '4.365e-10', '2.089e-5', '4.3', '1.24e-3', '-0.1846', '-6.854e-5',
+    '2.762',
 ]
+PRINTED_NUMBERS = ['119', '0.0084', '0.0206', '0.613', '0.14', '11.56e-4', '15.04e-8',
+                   '3.88e-4', '21.2', '0.603e-6', '0.777e-3', '0.006', '4.37e-10', '2.09e-5',
+                   '-0.186', '-0.685e-4', '2.762']
 
-DIFFERS = {  # quantity (start) -> words that the note must contain
-    'u_x0': 'rounds',
+DIFFERS = {  # quantity (start) -> words that the reason must contain
     'e_0': 'rounded u_x0 = 0.14',
     'D[alpha]': 'arithmetic slip',
-    'a_H': 'rounds',
+    'D[e]': '(4.12)',
+    'a in x*': 'none gives -0.186',
 }
 
 
 def test_reproduce_json_has_every_number(capsys):
     doc = run_json(capsys, ['reproduce'])
     rows = doc['rows']
-    texts = {r['printed'] for r in rows} | {r['reference'] for r in rows}
-    for number in PAPER_NUMBERS:
-        assert number in texts, number
-    assert doc['all_agree'] is True
+    assert {r['reference'] for r in rows} >= set(MODELS_NUMBERS)
+    assert {r['printed'] for r in rows} >= set(PRINTED_NUMBERS)
+    assert doc['all_agree'] is True and doc['all_consistent'] is True
+    assert set(doc['kinds']) == {'input', 'rounding', 'last_digit', 'paper_parameter',
+                                 'propagated', 'misprint', 'slip'}
     for r in rows:
-        assert set(r) >= {'paper', 'model', 'quantity', 'printed', 'reference', 'computed',
-                          'agrees', 'note'}
+        assert set(r) >= {'paper', 'source', 'model', 'quantity', 'printed', 'reference',
+                          'computed', 'reason', 'kind', 'agrees'}
+        assert r['consistent'] is True, r
         if r['reference'] is None:
             continue
         assert r['agrees'] is True, r
         ref = float(r['reference'])
         # within rounding of the reference's printed digits
         assert r['computed'] == pytest.approx(ref, rel=0.013, abs=0.0)
-        if r['printed'] != r['reference']:
-            key = next(k for k in DIFFERS if r['quantity'].startswith(k))
-            assert DIFFERS[key] in r['note'], r
+        for key, words in DIFFERS.items():
+            if r['quantity'].startswith(key) and r['model'] != 'gyropendulum' and (
+                    r['units'] != 'arcmin'):
+                assert words in r['reason'], r
         if r['check'] is not None:       # second, independent route
             assert r['check'] == pytest.approx(r['computed'], rel=1e-6)
 
@@ -445,7 +452,11 @@ def test_reproduce_values_come_from_the_engine(capsys):
 
 def test_reproduce_text(capsys):
     out = run_text(capsys, ['reproduce'])
-    for number in PAPER_NUMBERS:
+    for number in MODELS_NUMBERS + PRINTED_NUMBERS:
         assert number in out, number
-    assert 'arithmetic slip' in out and 'rounds' in out
+    assert 'arithmetic slip' in out and 'misprint' in out
+    # the I4 table, row by row: T_n, the printed value and the computed one per column
+    assert re.search(r'\n +7\.3 +1\.524 +1\.62381 +misprint', out)
+    assert re.search(r'\n +1200 +-0\.685e-4 +-6\.85419e-05 +rounding +(\[\d+\] +)?-0\.658e-4',
+                     out)
     assert out.rstrip().endswith('yes')
