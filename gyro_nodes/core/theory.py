@@ -233,7 +233,8 @@ def _quadratic_forcing_variance(aug, channel):
     white part is ``sigma_w^2 K_gg(0) delta(tau)``. The response ``h(t) = c e^{A t} B_f``
     gives ``Var = Int C_f(tau) R_h(tau) dtau``, ``R_h(tau) = c e^{A|tau|} W c'``; each term is
     an integral of a product of three matrix exponentials, solved as one Kronecker-sum
-    linear system.
+    linear system. :mod:`gyro_nodes.core.product_spectrum` computes the same number in the
+    frequency domain (tests/test_product_spectrum.py).
     """
     inst = aug.instrument
     Bf, prod_channel = inst.product_forcing()
