@@ -11,8 +11,10 @@
 #
 # The two papers assume different rolls: Rivkin's rate form for the gyrotachometer,
 # Roitenberg's angle form for the others. Each roll is declared in its namespace's `/**`
-# section (only the roll generators have these parameters).
-/rivkin/**:
+# section (only the roll generators have these parameters). The sections start with `/**`
+# so that they apply below any namespace as well (`ros2 launch gyro_nodes suite.launch.py
+# namespace:=ship1`).
+/**/rivkin/**:
   ros__parameters:
     form: rate
     variance: 22.1e-4     # of the rate u, rad^2/s^2
@@ -22,7 +24,7 @@
     rate_hz: 20.0
     seed: 1
 
-/roitenberg/**:
+/**/roitenberg/**:
   ros__parameters:
     form: angle
     variance: 0.03
@@ -32,11 +34,11 @@
     rate_hz: 20.0
     seed: 2
 
-/roitenberg/gyropendulum:
+/**/roitenberg/gyropendulum:
   ros__parameters:
     a_H: 0.006            # the paper's rounded value, so that its printed numbers apply
 
-/error_estimator:
+/**/error_estimator:
   ros__parameters:
     inputs:
       - rivkin/gyrotachometer/output

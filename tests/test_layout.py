@@ -6,6 +6,7 @@ and fail with a message saying so otherwise.
 """
 
 import importlib.metadata
+import importlib.util
 import json
 import os
 import shutil
@@ -161,6 +162,135 @@ def test_installed_executables(ament_env):
 @pytest.mark.parametrize('name', sorted(EXECUTABLES))
 def test_ros2_run_finds_executable(ament_env, name):
     assert _ros2run_executable_path(PACKAGE, name) == str(ament_env / 'lib' / PACKAGE / name)
+
+
+# --- the launch file ------------------------------------------------------------------
+
+LAUNCH_FILE = 'suite.launch.py'
+_NO_LAUNCH_ROS = (
+    'launch_ros is not importable here: the ROS 2 launch packages (launch, launch_ros) are '
+    'not on the package registries this project installs from, only in a ROS 2 '
+    'installation; what can be checked without them is checked by the tests above'
+)
+
+
+def _load_launch_module(path):
+    """The launch file as a module; its launch imports are inside the function."""
+    spec = importlib.util.spec_from_file_location('suite_launch', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_installed_launch_file(ament_env):
+    from ament_index_python.packages import get_package_share_directory
+
+    path = Path(get_package_share_directory(PACKAGE)) / 'launch' / LAUNCH_FILE
+    assert path.is_file(), f'{path} missing: reinstall the project'
+    assert path.read_bytes() == (REPO / 'launch' / LAUNCH_FILE).read_bytes(), (
+        f'{path} differs from the checkout: reinstall the project'
+    )
+    compile(path.read_text(), str(path), 'exec')
+
+
+def test_what_the_launch_file_names_is_installed(ament_env):
+    """Every executable it starts is where launch_ros looks (the ament index, then
+    lib/<package>), and its parameter file is installed."""
+    from ament_index_python.packages import get_package_share_directory
+
+    share = Path(get_package_share_directory(PACKAGE))
+    module = _load_launch_module(share / 'launch' / LAUNCH_FILE)
+    assert module.PACKAGE == PACKAGE
+    for executable, _ in module.SUITE:
+        assert executable in EXECUTABLES
+        path = _ros2run_executable_path(PACKAGE, executable)
+        assert path is not None and Path(path).parent == ament_env / 'lib' / PACKAGE
+    assert (share / 'config' / module.PARAMS_FILE).is_file()
+
+
+def test_the_launch_file_arranges_the_nodes_as_the_demo():
+    from gyro_nodes.nodes import demo
+
+    module = _load_launch_module(REPO / 'launch' / LAUNCH_FILE)
+    assert list(module.SUITE) == [(s.kind, s.namespace or '') for s in demo.demo_specs()]
+    assert list(module.RECORDED_ROLLS) == list(demo.RECORDED_ROLLS)
+
+
+@pytest.mark.parametrize('namespace', ['', 'ship1', 'fleet/ship2'])
+def test_the_parameter_file_reaches_every_node_under_a_namespace(namespace):
+    """demo.yaml's sections match the launched nodes with and without a suite namespace
+    (rcl's wildcard rules, as the replay's ParamFile applies them)."""
+    from gyro_nodes.replay import ParamFile
+
+    module = _load_launch_module(REPO / 'launch' / LAUNCH_FILE)
+    params = ParamFile(str(REPO / 'config' / module.PARAMS_FILE))
+    prefix = f'/{namespace}' if namespace else ''
+    for executable, ns in module.SUITE:
+        node = f'{prefix}/{ns}/{executable}' if ns else f'{prefix}/{executable}'
+        got = params.params_for(node)
+        if executable == 'roll_generator':
+            assert got['form'] == {'rivkin': 'rate', 'roitenberg': 'angle'}[ns], node
+            assert got['rate_hz'] == 20.0
+        if executable == 'gyropendulum':
+            assert got['a_H'] == 0.006, node
+        if executable == 'error_estimator':
+            assert len(got['inputs']) == 4, node
+
+
+@pytest.mark.slow
+def test_ros2_launch_runs_the_suite(ament_env, tmp_path):
+    """Where launch_ros is importable: the suite runs under a namespace, at the given rate,
+    and records into the given bag."""
+    try:
+        import launch  # noqa: F401
+        import launch_ros  # noqa: F401
+    except ImportError:
+        pytest.skip(_NO_LAUNCH_ROS)
+    from ament_index_python.packages import get_package_share_directory
+    from rclpy.serialization import deserialize_message
+
+    from msgs_util import BagReader, message_class
+
+    path = Path(get_package_share_directory(PACKAGE)) / 'launch' / LAUNCH_FILE
+    namespace = f'launch_test_{os.getpid()}'
+    bag = tmp_path / 'bag'
+    driver = (
+        'import sys\n'
+        'from launch import LaunchDescription, LaunchService\n'
+        'from launch.actions import IncludeLaunchDescription, Shutdown, TimerAction\n'
+        'from launch.launch_description_sources import PythonLaunchDescriptionSource\n'
+        'path, ns, bag = sys.argv[1:]\n'
+        'args = {"namespace": ns, "rate": "25.0", "bag_path": bag}.items()\n'
+        'ld = LaunchDescription([\n'
+        '    IncludeLaunchDescription(PythonLaunchDescriptionSource(path),\n'
+        '                             launch_arguments=args),\n'
+        '    TimerAction(period=25.0, actions=[Shutdown(reason="test done")])])\n'
+        'service = LaunchService()\n'
+        'service.include_launch_description(ld)\n'
+        'sys.exit(service.run())\n'
+    )
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(ament_env))
+    result = subprocess.run(
+        [sys.executable, '-c', driver, str(path), namespace, str(bag)],
+        env=env, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    with BagReader(bag) as reader:
+        types = {t.name: t.type for t in reader.topics()}
+        assert {f'/{namespace}/rivkin/roll/imu', f'/{namespace}/roitenberg/roll/imu',
+                f'/{namespace}/roitenberg/roll/params'} <= set(types)
+        params = [m.data for m in reader.read_raw([f'/{namespace}/roitenberg/roll/params'])]
+        last = {}
+        for m in reader.read_raw(['/diagnostics']):
+            last = m.data
+    roll = json.loads(deserialize_message(params[-1], message_class(types[
+        f'/{namespace}/roitenberg/roll/params'])).data)
+    assert roll['rate_hz'] == 25.0 and roll['form'] == 'angle'
+    diag = deserialize_message(last, message_class(types['/diagnostics']))
+    status = {s.name: {kv.key: kv.value for kv in s.values} for s in diag.status}
+    # a_H = 0.006 came from demo.yaml under the namespace: the paper's theory std
+    assert float(status['roitenberg/gyropendulum/alpha']['theory_std']) == pytest.approx(
+        2.0892e-5, rel=1e-4)
 
 
 # --- launchers in the checkout ---------------------------------------------------------

@@ -1,0 +1,87 @@
+"""The gyro_nodes suite as separate processes: two ships, four instruments, the estimator.
+
+    ros2 launch gyro_nodes suite.launch.py [namespace:=NS] [rate:=HZ] [bag_path:=DIR]
+        [params_file:=FILE]
+
+The nodes are arranged as ``gyro-errors demo`` arranges them (gyro_nodes/nodes/demo.py):
+a roll generator in ``rivkin/`` (Rivkin's rate-form roll) feeding the gyrotachometer, a
+roll generator in ``roitenberg/`` (Roitenberg's angle-form roll) feeding the
+gyrostabilizer, the gyro-pendulum and the gyrocompass, and the error estimator above
+both, each node a process of its own, in real time. Every node reads the shipped
+parameter file, ``share/gyro_nodes/config/demo.yaml`` (its sections are matched below any
+namespace), and then the launch arguments:
+
+``namespace``
+    a namespace for the whole suite (default: none); the topics become
+    ``/NS/rivkin/roll/imu``, ``/NS/estimator/...``.
+``rate``
+    the roll sample rate in Hz, of both roll generators (default 20.0, as demo.yaml).
+``bag_path``
+    a rosbag2 (MCAP) directory the estimator records into, with the two rolls (default:
+    empty, no recording); it must not exist yet.
+``params_file``
+    another parameter file in place of demo.yaml.
+
+The launch imports are inside :func:`generate_launch_description`, so that this file can
+be read (its :data:`SUITE`) where launch_ros is not installed.
+"""
+
+import os
+
+PACKAGE = 'gyro_nodes'
+PARAMS_FILE = 'demo.yaml'
+
+#: ``(executable, namespace below the suite's)`` in start order, as gyro-errors demo has them.
+SUITE = (
+    ('roll_generator', 'rivkin'),
+    ('gyrotachometer', 'rivkin'),
+    ('roll_generator', 'roitenberg'),
+    ('gyrostabilizer', 'roitenberg'),
+    ('gyropendulum', 'roitenberg'),
+    ('gyrocompass', 'roitenberg'),
+    ('error_estimator', ''),
+)
+
+#: Recorded with the estimator's own topics when ``bag_path`` is set (demo's RECORDED_ROLLS).
+RECORDED_ROLLS = (
+    'rivkin/roll/imu:sensor_msgs/msg/Imu',
+    'roitenberg/roll/imu:sensor_msgs/msg/Imu',
+)
+
+
+def generate_launch_description():
+    """The suite's :class:`launch.LaunchDescription`."""
+    from ament_index_python.packages import get_package_share_directory
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, GroupAction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node, PushROSNamespace
+    from launch_ros.parameter_descriptions import ParameterValue
+
+    default_params = os.path.join(get_package_share_directory(PACKAGE), 'config', PARAMS_FILE)
+    args = [
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the whole suite (default: none)'),
+        DeclareLaunchArgument('rate', default_value='20.0',
+                              description='roll sample rate of both roll generators (Hz)'),
+        DeclareLaunchArgument('bag_path', default_value='',
+                              description='rosbag2 directory the estimator records into '
+                              '(default: no recording)'),
+        DeclareLaunchArgument('params_file', default_value=default_params,
+                              description='the parameter file of every node'),
+    ]
+    params_file = LaunchConfiguration('params_file')
+    nodes = []
+    for executable, namespace in SUITE:
+        overrides = {}
+        if executable == 'roll_generator':
+            overrides['rate_hz'] = ParameterValue(LaunchConfiguration('rate'), value_type=float)
+        if executable == 'error_estimator':
+            overrides['bag_path'] = ParameterValue(LaunchConfiguration('bag_path'),
+                                                   value_type=str)
+            overrides['bag_extra_topics'] = list(RECORDED_ROLLS)
+        nodes.append(Node(package=PACKAGE, executable=executable, name=executable,
+                          namespace=namespace, parameters=[params_file, overrides],
+                          output='screen', emulate_tty=True))
+    suite = GroupAction([PushROSNamespace(LaunchConfiguration('namespace')), *nodes])
+    return LaunchDescription([*args, suite])
