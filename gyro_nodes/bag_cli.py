@@ -4,7 +4,7 @@ Thin argument handling over :mod:`msgs_util` (the MCAP layer). A corrupted or tr
 bag is reported in one paragraph that says what is recoverable, never with a traceback.
 """
 
-import sys
+from .cli_args import exits_on_bag_errors
 
 __all__ = ['configure', 'run']
 
@@ -22,19 +22,13 @@ def configure(p):
     rec.add_argument('--out', required=True, metavar='FIXED', help='output bag directory')
 
 
+@exits_on_bag_errors
 def run(args):
-    from msgs_util import BagCorruptError, bag_info, format_info, recover_bag
+    from msgs_util import bag_info, format_info, recover_bag
 
-    try:
-        if args.bag_command == 'info':
-            print(format_info(bag_info(args.bag)))
-            return 0
-        report = recover_bag(args.broken, args.out)
-        print(report.format())
+    if args.bag_command == 'info':
+        print(format_info(bag_info(args.bag)))
         return 0
-    except BagCorruptError as exc:
-        print(f'gyro-errors: {exc}', file=sys.stderr)
-        return 3
-    except (FileNotFoundError, NotADirectoryError, FileExistsError, PermissionError) as exc:
-        print(f'gyro-errors: {exc}', file=sys.stderr)
-        return 2
+    report = recover_bag(args.broken, args.out)
+    print(report.format())
+    return 0

@@ -30,6 +30,7 @@ from typing import Callable, Union
 
 import numpy as np
 
+from .cli_args import key_values
 from .core.errors import InfiniteVarianceError, ParameterError
 
 __all__ = ['main', 'build_parser', 'Subcommand', 'SUBCOMMANDS', 'reproduce_rows']
@@ -79,24 +80,7 @@ def _add_model_arguments(p, roll=True):
     p.add_argument('--json', action='store_true', help='one JSON object on stdout')
 
 
-def _key_values(items, option, strings=()):
-    """``['k=v', ...]`` -> dict; values are floats except the keys in ``strings``."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition('=')
-        key, value = key.strip(), value.strip()
-        if not sep or not key:
-            raise ParameterError(option, item, 'expected KEY=VALUE')
-        if key in out:
-            raise ParameterError(key, value, f'given twice in {option}')
-        if key in strings:
-            out[key] = value
-            continue
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise ParameterError(key, value, 'must be a number') from None
-    return out
+_key_values = key_values
 
 
 def _model_and_roll(args):

@@ -44,6 +44,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from .cli_args import exits_on_bag_errors, key_values
 from .core.errors import ParameterError
 from .core.instruments import MODELS, make_instrument
 from .core.roll import RollGenerator, RollProcess
@@ -685,9 +686,7 @@ def _qos(profile):
 # ------------------------------------------------------------------------------------------
 def _key_values(items, option):
     """``--roll KEY=VALUE`` items: the command line's parser, limited to roll keys."""
-    from .cli import _key_values as parse
-
-    out = parse(items, option, strings=('form',))
+    out = key_values(items, option, strings=('form',))
     for key, value in out.items():
         if key not in _ROLL_PARAM_KEYS + ('rate_hz',):
             raise ParameterError(key, value, 'is not a roll parameter (form, variance, mu, '
@@ -756,21 +755,13 @@ def _jsonable(x):
     return x
 
 
+@exits_on_bag_errors
 def run(args):
     """``gyro-errors replay``; returns the exit code (3 for a damaged bag)."""
-    from msgs_util import BagCorruptError
-
-    try:
-        result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
-                            models=args.models, param_file=args.param_file,
-                            roll=_key_values(args.roll, '--roll'), publish_hz=args.publish_hz,
-                            copy_input=args.copy_input, chunk_s=args.chunk_s)
-    except BagCorruptError as exc:
-        print(f'gyro-errors: {exc}', file=sys.stderr)
-        return 3
-    except (FileNotFoundError, NotADirectoryError, FileExistsError, PermissionError) as exc:
-        print(f'gyro-errors: {exc}', file=sys.stderr)
-        return 2
+    result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
+                        models=args.models, param_file=args.param_file,
+                        roll=_key_values(args.roll, '--roll'), publish_hz=args.publish_hz,
+                        copy_input=args.copy_input, chunk_s=args.chunk_s)
     if args.json:
         doc = {'summaries': result.summaries, 'instruments': result.instruments,
                'roll_messages': result.roll_messages, 'written': result.written,
@@ -801,18 +792,14 @@ def configure_roll_bag(p):
                    help='log time spanned by a chunk (default 1)')
 
 
+@exits_on_bag_errors
 def run_roll_bag(args):
     """``gyro-errors roll-bag``; returns the exit code."""
     given = _key_values(args.roll, '--roll')
     given.pop('rate_hz', None)
     roll = RollProcess.from_params(given)
-    try:
-        n = write_roll_bag(args.out, roll, args.rate, args.duration, args.seed,
-                           t0_ns=args.t0_ns, frame_id=args.frame_id, namespace=args.namespace,
-                           chunk_s=args.chunk_s)
-    except (FileExistsError, PermissionError) as exc:
-        print(f'gyro-errors: {exc}', file=sys.stderr)
-        return 2
+    n = write_roll_bag(args.out, roll, args.rate, args.duration, args.seed, t0_ns=args.t0_ns,
+                       frame_id=args.frame_id, namespace=args.namespace, chunk_s=args.chunk_s)
     print(f'{args.out}: {n} roll samples ({roll.form} form, {args.rate:g} Hz, seed '
           f'{args.seed})')
     return 0

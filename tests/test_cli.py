@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from gyro_nodes import cli
+from gyro_nodes import cli, cli_args
 from gyro_nodes.core import (
     RollProcess,
     default_roll_for,
@@ -460,3 +460,14 @@ def test_reproduce_text(capsys):
     assert re.search(r'\n +1200 +-0\.685e-4 +-6\.85419e-05 +rounding +(\[\d+\] +)?-0\.658e-4',
                      out)
     assert out.rstrip().endswith('yes')
+
+
+def test_subcommand_modules_do_not_import_the_command_line():
+    """cli imports the subcommands' modules; they take what they share from cli_args, so
+    there is no import circle (replay and bag_cli once imported cli back)."""
+    code = ('import sys, gyro_nodes.replay, gyro_nodes.bag_cli; '
+            'print("gyro_nodes.cli" in sys.modules)')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True)
+    assert res.stdout.strip() == 'False'
+    assert cli._key_values is cli_args.key_values
