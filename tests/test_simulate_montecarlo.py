@@ -180,48 +180,32 @@ def test_floor_is_the_sampled_estimator_s_floor():
             assert abs(sampled / floor - 1.0) <= 0.01, (model, ch, sampled, floor)
 
 
+def _check_path_against_theory(model, method, rate_hz, seed, burn_in_s=0.0):
+    """Every Gaussian channel's variance, and the compass's mean deviation, of one run."""
+    inst = make_instrument(model)
+    roll = default_roll_for(inst)
+    theory = stationary_stats(roll, inst)
+    res = _run(roll, inst, method, rate_hz, T_VAR, seed=seed, burn_in_s=burn_in_s)
+    label = f'{model} {method}'
+    expected = {ch: theory[ch]['variance'] for ch in inst.channels}
+    _check_variances(label, roll, inst, res, T_VAR, expected)
+    if inst.product_forcing() is not None:
+        _check_deviation_mean(label, roll, inst, res, T_VAR, theory['deviation']['mean'])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('model', list(MODELS))
 def test_exact_path_against_theory(model):
     """Exact path: every Gaussian channel's variance, and the compass's mean deviation."""
-    inst = make_instrument(model)
-    roll = default_roll_for(inst)
-    theory = stationary_stats(roll, inst)
-    res = _run(roll, inst, 'exact', 1.0 / EXACT_DT[model], T_VAR, seed=101)
-    _check_variances(
-        f'{model} exact',
-        roll,
-        inst,
-        res,
-        T_VAR,
-        {ch: theory[ch]['variance'] for ch in inst.channels},
-    )
-    if inst.product_forcing() is not None:
-        _check_deviation_mean(
-            f'{model} exact', roll, inst, res, T_VAR, theory['deviation']['mean']
-        )
+    _check_path_against_theory(model, 'exact', 1.0 / EXACT_DT[model], seed=101)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize('model', list(MODELS))
 def test_sampled_path_against_theory_at_the_default_rate(model):
     """Sampled path at 100 Hz: the same checks. Its bias (table below) is far under sigma."""
-    inst = make_instrument(model)
-    roll = default_roll_for(inst)
-    theory = stationary_stats(roll, inst)
-    res = _run(roll, inst, 'sampled', DEFAULT_RATE_HZ, T_VAR, seed=202, burn_in_s=BURN_IN_S[model])
-    _check_variances(
-        f'{model} sampled',
-        roll,
-        inst,
-        res,
-        T_VAR,
-        {ch: theory[ch]['variance'] for ch in inst.channels},
-    )
-    if inst.product_forcing() is not None:
-        _check_deviation_mean(
-            f'{model} sampled', roll, inst, res, T_VAR, theory['deviation']['mean']
-        )
+    _check_path_against_theory(model, 'sampled', DEFAULT_RATE_HZ, seed=202,
+                               burn_in_s=BURN_IN_S[model])
 
 
 # -- the sampled path's bias, exactly -------------------------------------------------------

@@ -22,7 +22,12 @@ import warnings
 import numpy as np
 from scipy.integrate import IntegrationWarning, quad
 
-from .errors import InfiniteVarianceError, ParameterError, UnstableInstrumentError
+from .errors import (
+    InfiniteVarianceError,
+    ParameterError,
+    UnstableInstrumentError,
+    finite_number,
+)
 from .instruments import EARTH_RATE
 
 __all__ = ['phillips_integral', 'rivkin_error_variance', 'rivkin_small_T',
@@ -35,14 +40,7 @@ _EPSREL = 1e-12
 
 
 # -- argument checks ------------------------------------------------------------------
-def _finite(name, value):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, value, 'must be a number') from None
-    if not math.isfinite(value):
-        raise ParameterError(name, value, 'must be finite')
-    return value
+_finite = finite_number
 
 
 def _positive(name, value):

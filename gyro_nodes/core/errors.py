@@ -1,6 +1,9 @@
 """Exceptions of the science core: every refusal names the parameter and says why."""
 
-__all__ = ['ParameterError', 'InfiniteVarianceError', 'UnstableInstrumentError']
+import math
+
+__all__ = ['ParameterError', 'InfiniteVarianceError', 'UnstableInstrumentError',
+           'finite_number']
 
 
 class ParameterError(ValueError):
@@ -34,3 +37,15 @@ class InfiniteVarianceError(ValueError):
         self.channel = channel
         self.reason = reason
         super().__init__(f'{channel}: infinite variance: {reason}')
+
+
+def finite_number(name, value):
+    """``float(value)``, refused with a :class:`ParameterError` naming ``name`` unless it is a
+    finite number (the first check of every parameter of the instruments and closed forms)."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, 'must be a number') from None
+    if not math.isfinite(value):
+        raise ParameterError(name, value, 'must be finite')
+    return value

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .errors import ParameterError, UnstableInstrumentError
+from .errors import ParameterError, UnstableInstrumentError, finite_number
 from .statespace import InputDerivativeSystem
 
 __all__ = ['Instrument', 'Gyrotachometer', 'Gyrostabilizer', 'Gyropendulum', 'Gyrocompass',
@@ -19,14 +19,7 @@ __all__ = ['Instrument', 'Gyrotachometer', 'Gyrostabilizer', 'Gyropendulum', 'Gy
 EARTH_RATE = 7.292115e-5
 
 
-def _num(name, value):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, value, 'must be a number') from None
-    if not math.isfinite(value):
-        raise ParameterError(name, value, 'must be finite')
-    return value
+_num = finite_number
 
 
 class Param:
