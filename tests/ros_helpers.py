@@ -7,9 +7,23 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ['spin_until', 'process_env', 'start_process', 'stop_processes']
+__all__ = ['spin_until', 'process_env', 'start_process', 'stop_processes', 'DIAGNOSTIC_KEYS',
+           'run_python']
 
 REPO = Path(__file__).resolve().parents[1]
+
+#: The keys that every channel's status on /diagnostics carries (README, Nodes and topics).
+DIAGNOSTIC_KEYS = frozenset({
+    'samples',
+    'rejected',
+    'mean',
+    'variance',
+    'std',
+    'ci95_variance_low',
+    'ci95_variance_high',
+    'theory_variance',
+    'theory_std',
+})
 
 
 def spin_until(executor, predicate, timeout_s, *, step_s=0.05):
@@ -64,6 +78,20 @@ def process_env():
     )
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+def run_python(*args, timeout=120, **kwargs):
+    """``python ARGS`` (``-m module ...`` or ``-c code``) to completion, from the checkout in
+    the environment of :func:`process_env`; the ``CompletedProcess``, its output as text."""
+    return subprocess.run(
+        [sys.executable, *args],
+        env=process_env(),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        **kwargs,
+    )
 
 
 def start_process(tmp_path, name, module, *args):

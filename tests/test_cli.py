@@ -3,8 +3,6 @@
 import json
 import math
 import re
-import subprocess
-import sys
 
 import pytest
 
@@ -19,6 +17,7 @@ from gyro_nodes.core import (
 )
 from gyro_nodes.core import closed_forms as cf
 from gyro_nodes.core.design import admissible_interval
+from ros_helpers import run_python
 
 MODELS = ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass')
 
@@ -46,7 +45,7 @@ def test_no_rclpy_imported():
             "assert main(['theory', 'gyrotachometer', '--json']) == 0; "
             "assert main(['reproduce', '--json']) == 0; "
             "assert 'rclpy' not in sys.modules, 'rclpy imported'")
-    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    res = run_python('-c', code)
     assert res.returncode == 0, res.stderr
 
 
@@ -467,7 +466,6 @@ def test_subcommand_modules_do_not_import_the_command_line():
     there is no import circle (replay and bag_cli once imported cli back)."""
     code = ('import sys, gyro_nodes.replay, gyro_nodes.bag_cli; '
             'print("gyro_nodes.cli" in sys.modules)')
-    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                         check=True)
+    res = run_python('-c', code, check=True)
     assert res.stdout.strip() == 'False'
     assert cli._key_values is cli_args.key_values

@@ -14,6 +14,7 @@ import pytest
 from gyro_nodes.core import RollGenerator, RollProcess, make_instrument
 from gyro_nodes.core.simulate import SampledSimulation
 from gyro_nodes.core.stats import ChannelStatistics
+from ros_helpers import DIAGNOSTIC_KEYS
 
 TIMEOUT = 20.0
 
@@ -597,18 +598,7 @@ def test_estimator_diagnostics_keys_and_levels(
 
     assert spin_until(ros_executor, counted_all, TIMEOUT)
     st, kv = _status(diag, 'gyrostabilizer/alpha')
-    required = {
-        'samples',
-        'rejected',
-        'mean',
-        'variance',
-        'std',
-        'ci95_variance_low',
-        'ci95_variance_high',
-        'theory_variance',
-        'theory_std',
-    }
-    assert required <= set(kv)
+    assert DIAGNOSTIC_KEYS <= set(kv)
     assert st.level == DiagnosticStatus.OK, st.message
     assert float(kv['theory_std']) == pytest.approx(7.664e-4, rel=1e-3)
     assert kv['samples'] == '100'

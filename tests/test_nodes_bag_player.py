@@ -4,15 +4,12 @@ Bags are written to ``tmp_path``; the player remaps their topics under ``unique_
 """
 
 import math
-import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from ros_helpers import run_python
+
 TIMEOUT = 30.0
 T0 = 1_700_000_000_000_000_000
 STEP = 100_000_000  # 10 Hz
@@ -172,44 +169,15 @@ def test_player_refusals(ros_context, tmp_path):
 
 def test_bag_player_executable_plays_and_exits(tmp_path, unique_topic):
     bag = _write_bag(tmp_path / 'bag')
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')])
-    res = subprocess.run(
-        [
-            sys.executable,
-            '-m',
-            'gyro_nodes.nodes.bag_player',
-            '--ros-args',
-            '-p',
-            f'bag_path:={bag}',
-            '-p',
-            'rate:=10.0',
-            '-r',
-            f'__ns:=/{unique_topic}',
-        ],
-        env=env,
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    player = 'gyro_nodes.nodes.bag_player'
+    res = run_python(
+        '-m', player, '--ros-args', '-p', f'bag_path:={bag}', '-p', 'rate:=10.0',
+        '-r', f'__ns:=/{unique_topic}', timeout=60,
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert 'played 25 messages' in res.stderr
-    res = subprocess.run(
-        [
-            sys.executable,
-            '-m',
-            'gyro_nodes.nodes.bag_player',
-            '--ros-args',
-            '-p',
-            f'bag_path:={tmp_path / "none"}',
-        ],
-        env=env,
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    none = tmp_path / 'none'
+    res = run_python('-m', player, '--ros-args', '-p', f'bag_path:={none}', timeout=60)
     assert res.returncode == 1 and 'cannot play' in res.stderr
 
 

@@ -251,6 +251,26 @@ def _assert_gap_free(stamps, seen):
     assert {t for t in seen if stamps[0] <= t <= stamps[-1]} <= set(stamps)
 
 
+def _signal_mid_run(ros_context, ros_executor, spin_until, unique_topic, tmp_path, run_s, sig):
+    """Run the rig until ``run_s`` of outputs are in the bag, send ``sig`` to the estimator
+    and wait for it to end; stop the other processes. Returns the estimator's process, the
+    outputs the listener saw by then (what the estimator could have received) and the
+    time of the signal."""
+    procs, est, outs = _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path)
+    try:
+        topic = f'/{unique_topic}/gyrostabilizer/output'
+        _wait_for(
+            ros_executor, spin_until, procs, outs, int(run_s * RATE_HZ), tmp_path / 'bag', topic
+        )
+        est.send_signal(sig)
+        sent_at = time.monotonic()
+        est.wait(20)
+        seen = list(outs)
+    finally:
+        stop_processes(procs)
+    return est, seen, sent_at
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
 def test_signal_mid_run_leaves_a_complete_bag(
@@ -258,15 +278,10 @@ def test_signal_mid_run_leaves_a_complete_bag(
 ):
     from msgs_util import BagReader, read_metadata_yaml
 
-    procs, est, outs = _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path)
-    try:
-        topic = f'/{unique_topic}/gyrostabilizer/output'
-        _wait_for(ros_executor, spin_until, procs, outs, int(2 * RATE_HZ), tmp_path / 'bag', topic)
-        est.send_signal(sig)
-        assert est.wait(20) == 0, est.log_path.read_text()
-        seen = list(outs)
-    finally:
-        stop_processes(procs)
+    est, seen, _ = _signal_mid_run(
+        ros_context, ros_executor, spin_until, unique_topic, tmp_path, 2.0, sig
+    )
+    assert est.returncode == 0, est.log_path.read_text()
     bag = tmp_path / 'bag'
     with BagReader(bag) as r:  # complete: footer, summary, indexes; every chunk checks
         counts = {t.name: t.count for t in r.topics()}
@@ -287,17 +302,10 @@ def test_sigkill_then_recover_loses_at_most_the_chunk_in_progress(
     from gyro_nodes.cli import main as cli_main
     from msgs_util import BagCorruptError, BagReader
 
-    procs, est, outs = _rig(ros_context, ros_executor, spin_until, unique_topic, tmp_path)
-    try:
-        topic = f'/{unique_topic}/gyrostabilizer/output'
-        _wait_for(ros_executor, spin_until, procs, outs, int(4 * RATE_HZ), tmp_path / 'bag', topic)
-        est.send_signal(signal.SIGKILL)
-        killed_at = time.monotonic()
-        est.wait(20)
-        seen = list(outs)  # what the estimator could have received by then
-        assert est.returncode == -signal.SIGKILL
-    finally:
-        stop_processes(procs)
+    est, seen, killed_at = _signal_mid_run(
+        ros_context, ros_executor, spin_until, unique_topic, tmp_path, 4.0, signal.SIGKILL
+    )
+    assert est.returncode == -signal.SIGKILL
     bag = tmp_path / 'bag'
     with pytest.raises(BagCorruptError, match='gyro-errors bag recover'):
         BagReader(bag)

@@ -6,8 +6,6 @@ how its input is cut), and the same statistics to rounding.
 """
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -25,6 +23,7 @@ from gyro_nodes.pipeline import (
     parse_roll_info,
     roll_info_json,
 )
+from ros_helpers import run_python
 
 T0 = 1_700_000_000_000_000_000
 
@@ -32,7 +31,7 @@ T0 = 1_700_000_000_000_000_000
 def test_importing_the_pipeline_does_not_import_rclpy():
     code = ('import sys, gyro_nodes.pipeline, gyro_nodes.replay; '
             "print(sorted(m for m in sys.modules if 'rclpy' in m))")
-    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    res = run_python('-c', code)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == '[]'
 

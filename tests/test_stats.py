@@ -1,8 +1,6 @@
 """Running statistics of the error estimator (gyro_nodes.core.stats), without ROS."""
 
 import math
-import subprocess
-import sys
 from fractions import Fraction
 
 import numpy as np
@@ -30,6 +28,7 @@ from gyro_nodes.core.stats import (
     theory_floor,
 )
 from gyro_nodes.core.theory import AugmentedSystem
+from ros_helpers import run_python
 
 S = 1_000_000_000  # ns per s
 
@@ -42,7 +41,7 @@ def test_import_does_not_import_rclpy():
     code = ('import sys, gyro_nodes.core.stats; '
             "sys.exit(1 if any(m == 'rclpy' or m.startswith('rclpy.') for m in sys.modules) "
             'else 0)')
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
+    assert run_python('-c', code).returncode == 0
 
 
 # ---- moments -------------------------------------------------------------------------------

@@ -10,6 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from ros_helpers import DIAGNOSTIC_KEYS
+
 TIMEOUT = 120.0
 
 #: Two-sided 99.9 % normal quantile over the 95 % one: the statistics test accepts the
@@ -107,17 +109,7 @@ def test_suite_diagnostics_levels(suite_factory, unique_topic):
     assert final[f'{prefix}roitenberg/gyropendulum/alpha'].level == DiagnosticStatus.OK
     assert final[f'{prefix}roitenberg/gyrocompass/gamma'].level == DiagnosticStatus.OK
     keys = {kv.key for kv in final[f'{prefix}roitenberg/gyrocompass/gamma'].values}
-    assert {
-        'samples',
-        'rejected',
-        'mean',
-        'variance',
-        'std',
-        'ci95_variance_low',
-        'ci95_variance_high',
-        'theory_variance',
-        'theory_std',
-    } <= keys
+    assert DIAGNOSTIC_KEYS <= keys
     # during the run, the diagnostics came on the simulated clock
     assert len(got) >= 100
 

@@ -6,15 +6,11 @@ is stopped with SIGINT, after which it must exit with 0.
 """
 
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-from ros_helpers import process_env, start_process, stop_processes
+from ros_helpers import run_python, start_process, stop_processes
 
-REPO = Path(__file__).resolve().parents[1]
 TIMEOUT = 60.0
 
 
@@ -97,28 +93,14 @@ def test_suite_as_separate_processes(
     ],
 )
 def test_bad_parameter_stops_the_executable(module, args, match, unique_topic):
-    result = subprocess.run(
-        [sys.executable, '-m', module, *args, '-r', f'__ns:=/{unique_topic}'],
-        env=process_env(),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT,
-    )
+    result = run_python('-m', module, *args, '-r', f'__ns:=/{unique_topic}', timeout=TIMEOUT)
     assert result.returncode == 1, result.stderr
     assert match in result.stderr
     assert 'refused parameters' in result.stderr
 
 
 def test_instrument_module_needs_a_model():
-    result = subprocess.run(
-        [sys.executable, '-m', 'gyro_nodes.nodes.instrument'],
-        env=process_env(),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT,
-    )
+    result = run_python('-m', 'gyro_nodes.nodes.instrument', timeout=TIMEOUT)
     assert result.returncode == 2 and 'usage' in result.stderr
 
 

@@ -3,10 +3,6 @@
 Also the layering rule of the house style: the science core imports no rclpy.
 """
 
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,8 +26,8 @@ from gyro_nodes.core.closed_forms import spectral_variance
 from gyro_nodes.core.instruments import Instrument, Param
 from gyro_nodes.core.statespace import InputDerivativeSystem
 from gyro_nodes.core.theory import channel_variance, lyapunov
+from ros_helpers import run_python
 
-REPO = Path(__file__).resolve().parents[1]
 ANGLE = RollProcess.from_params(form='angle')
 RATE = RollProcess.from_params(form='rate')
 HARMONIC = RollProcess.from_params(form='harmonic')
@@ -240,9 +236,6 @@ def test_science_core_does_not_import_rclpy():
         'assert "gyro_nodes.core.closed_forms" in sys.modules\n'
         'print(",".join(bad))\n'
     )
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')]).rstrip(os.pathsep)
-    done = subprocess.run([sys.executable, '-c', code], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=120)
+    done = run_python('-c', code)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == '', f'the science core imported {done.stdout.strip()}'
