@@ -130,7 +130,9 @@ def test_player_start_offset_topics_and_clock(
     _listen(tap, Imu, f'/{unique_topic}/roll/imu', 1000, imu)
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     _listen(tap, String, f'/{unique_topic}/roll/params', latched, params)
-    _listen(tap, Clock, '/clock', QOS_CLOCK, clock)
+    # a reader of QOS_CLOCK (keep last 1) keeps only the newest /clock when the executor is
+    # late, so the tap keeps them all: best effort as the publisher, with a deep history
+    _listen(tap, Clock, '/clock', QoSProfile(depth=1000, reliability=QOS_CLOCK.reliability), clock)
     for n in (player, tap, sim):
         ros_executor.add_node(n)
     assert spin_until(ros_executor, lambda: tap.count_publishers('/clock') >= 1, TIMEOUT)
