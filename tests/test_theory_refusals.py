@@ -48,7 +48,7 @@ HARMONIC = RollProcess.from_params(form='harmonic')
     ({'form': 'harmonic', 'mu': 0.1}, r'mu = 0.1: is not a parameter of the harmonic roll'),
     ({'form': 'harmonic', 'omega': 0.0}, r'omega = 0.0: must be a finite number > 0'),
     ({'form': 'harmonic', 'amplitude': -1.0}, r'amplitude = -1.0: must be a finite number >= 0'),
-    ({'form': 'pitch'}, r"form = 'pitch': must be 'angle', 'rate' or 'harmonic'"),
+    ({'form': 'pitch'}, r"form = 'pitch': must be 'angle', 'rate', 'harmonic' or 'spectrum'"),
 ])
 def test_roll_refusals(params, match):
     with pytest.raises(ParameterError, match=match):

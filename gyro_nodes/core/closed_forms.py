@@ -798,7 +798,8 @@ def spectral_variance(roll, instrument, channel):
     Parameters
     ----------
     roll : RollProcess
-        Irregular roll, angle or rate form.
+        Irregular roll: angle, rate or spectrum form (``S_r`` the sum of the components'
+        spectra, without the measurement noise).
     instrument : Instrument
     channel : str
 
@@ -847,7 +848,9 @@ def spectral_variance(roll, instrument, channel):
         h = system.frequency_response([w])[0, idx]
         return (h.real * h.real + h.imag * h.imag) * float(roll.spectral_density(w)) / math.pi
 
-    roll_poles = np.roots([1.0, 2.0 * roll.mu, roll.nu**2])
+    # a spectrum roll: S_r is the sum of its components' spectra, each with its poles
+    comps = roll.components if roll.form == 'spectrum' else (roll,)
+    roll_poles = np.concatenate([np.roots([1.0, 2.0 * c.mu, c.nu**2]) for c in comps])
     points = _breakpoints(np.concatenate([roll_poles, poles]))
     w1 = 1e4 * points[-1]
     f1, f2 = f(w1), f(10.0 * w1)

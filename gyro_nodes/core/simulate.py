@@ -21,6 +21,10 @@ trapezoid rule. Its expectation is exactly ``dt E[theta'' gamma]`` in the smooth
 (Stratonovich) sense of MODELS.md 2.4 at any step; the midpoint rule
 ``(gamma[k-1] + gamma[k]) / 2 * (theta'[k] - theta'[k-1])`` was measured to be biased by
 O(dt). The result enters the compass as a constant forcing over the step.
+
+A spectrum roll (K components) takes two roll states per component in the exact path, and
+``theta, theta'`` are their sums; the sampled path sees only those sums, as a node does.
+Neither path includes the roll's measurement noise (``noise_variance``), which is the IMU's.
 """
 
 import math
@@ -251,13 +255,14 @@ class ExactSimulation:
         self.rng = rng if rng is not None else np.random.default_rng()
         self.t0 = float(t0)
         self.channels = instrument.channels
-        Cout = np.vstack([np.eye(2, aug.A.shape[0]), aug.C])
+        nr = aug.n_roll
+        Cout = np.vstack([aug.roll_rows, aug.C])      # (theta, theta'), then the channels
         pf = instrument.product_forcing()
         c_v = 0.0
         if pf is not None:
-            g = aug.C[instrument.channel_index(pf[1])].copy()
-            c_v = g[1]
-            g[1] = 0.0                                # g = gamma - c_v theta'
+            gamma = aug.C[instrument.channel_index(pf[1])]
+            c_v = gamma[1]
+            g = gamma - c_v * aug.roll_rows[1]        # g = gamma - c_v theta'
             Cout = np.vstack([Cout, g, g @ aug.A])
         p = self._p = len(self.channels)
         self.random = roll.is_random
@@ -278,9 +283,9 @@ class ExactSimulation:
             mean_f = (harmonic_response(roll, instrument)['_derived']['E_product']
                       if instrument.product_forcing() is not None else 0.0)
         # the product stage takes theta' from output 1; the instrument's states follow the
-        # roll's two
+        # roll's (two per component)
         self._prod = _product_forcing(instrument, aug.proper, self.dt, mean_f, c_v,
-                                      Phi.shape[0], 2, 1, 2 + p, 3 + p)
+                                      Phi.shape[0], nr, 1, 2 + p, 3 + p)
         self.rec = CompiledPass(Phi, B, Cout,
                                 product=self._prod.stage if self._prod is not None else None)
         self._x = None
@@ -399,8 +404,9 @@ class SampledSimulation:
             if roll.is_random:
                 aug = AugmentedSystem(roll, instrument)
                 P = aug.covariance()
-                if base == 'angle':
-                    self._init_map = P[2:, :2] @ np.linalg.inv(P[:2, :2])
+                nr, Rr = aug.n_roll, aug.roll_rows
+                if base == 'angle':           # E[xi | theta, theta'] (sums of components)
+                    self._init_map = (P[nr:] @ Rr.T) @ np.linalg.inv(Rr @ P @ Rr.T)
                 else:
                     self._init_map[:, 0] = P[2:, 0] / P[0, 0]
                 if instrument.product_forcing() is not None:
@@ -530,6 +536,7 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
         memory = x_r[k-1] (Hermite: s[k] = (r[k-1], r'[k-1], r[k], r'[k]))
                = u[k-1], u[k-2], u[k-3] (Lagrange: s[k] = u[k-3..k])
 
+    (``x_r`` has two states per component of a spectrum roll, ``r = R x_r``)
     ``S[k] = M S[k-1] + Nq q[k]`` and the stationary covariance solves the discrete
     Lyapunov equation ``Sigma = M Sigma M' + Nq Qd Nq'``. Its outputs' variances differ from
     :func:`~gyro_nodes.core.theory.stationary_stats` only by the error of the sampled path
@@ -563,33 +570,35 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     sam = SampledSimulation(instrument, dt, base=base, reconstruction=reconstruction)
     rec = sam.rec
     n = rec.order
-    F, G = roll.shaping_filter()
-    Phi_r, Qd = exact_noise_discretization(F, G, sam.dt)
+    Phi_r, Qd = roll.discretization(sam.dt)
+    R = roll.output_rows()                          # (r, r') = R x_r
+    nr = R.shape[1]
     hermite = sam.reconstruction == 'hermite'
     nm = 2 if hermite else 3                        # memory size
-    N = 2 + nm + n
+    N = nr + nm + n
     M = np.zeros((N, N))
-    Nq = np.zeros((N, 2))
-    M[:2, :2] = Phi_r
-    Nq[:2] = np.eye(2)
+    Nq = np.zeros((N, nr))
+    M[:nr, :nr] = Phi_r
+    Nq[:nr] = np.eye(nr)
     # stencil s[k] = Sx S[k-1] + Sq q[k]
     Sx = np.zeros((4, N))
-    Sq = np.zeros((4, 2))
+    Sq = np.zeros((4, nr))
+    m0 = nr                                         # where the memory starts
     if hermite:
-        M[2:4, :2] = np.eye(2)                      # memory := x_r[k-1]
-        Sx[:2, :2] = np.eye(2)
-        Sx[2:, :2] = Phi_r
-        Sq[2:] = np.eye(2)
+        M[m0:m0 + 2, :nr] = R                       # memory := (r, r')[k-1]
+        Sx[:2, :nr] = R
+        Sx[2:, :nr] = R @ Phi_r
+        Sq[2:] = R
     else:
-        M[2, 0] = 1.0                               # u[k-1] := e1 x_r[k-1]
-        M[3, 2] = 1.0                               # u[k-2] := old u[k-1]
-        M[4, 3] = 1.0                               # u[k-3] := old u[k-2]
-        Sx[0, 3] = 1.0                              # u[k-3] = old u[k-2]
-        Sx[1, 2] = 1.0                              # u[k-2] = old u[k-1]
-        Sx[2, 0] = 1.0                              # u[k-1] = e1 x_r[k-1]
-        Sx[3, :2] = Phi_r[0]                        # u[k] = e1 x_r[k]
-        Sq[3] = np.eye(2)[0]
-    i0 = 2 + nm
+        M[m0, :nr] = R[0]                           # u[k-1] := e1 x_r[k-1]
+        M[m0 + 1, m0] = 1.0                         # u[k-2] := old u[k-1]
+        M[m0 + 2, m0 + 1] = 1.0                     # u[k-3] := old u[k-2]
+        Sx[0, m0 + 1] = 1.0                         # u[k-3] = old u[k-2]
+        Sx[1, m0] = 1.0                             # u[k-2] = old u[k-1]
+        Sx[2, :nr] = R[0]                           # u[k-1] = e1 x_r[k-1]
+        Sx[3, :nr] = R[0] @ Phi_r                   # u[k] = e1 x_r[k]
+        Sq[3] = R[0]
+    i0 = nr + nm
     M[i0:, i0:] = rec.Phi
     M[i0:] += rec.Bin @ Sx
     Nq[i0:] = rec.Bin @ Sq
@@ -598,11 +607,11 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     # outputs and the stencil as rows of S[k]: s[k] in terms of S[k] itself
     Sk = np.zeros((4, N))
     if hermite:
-        Sk[:2, 2:4] = np.eye(2)                     # (r, r')[k-1] = memory
-        Sk[2:, :2] = np.eye(2)                      # (r, r')[k] = x_r[k]
+        Sk[:2, m0:m0 + 2] = np.eye(2)               # (r, r')[k-1] = memory
+        Sk[2:, :nr] = R                             # (r, r')[k] = R x_r[k]
     else:
-        Sk[0, 4] = Sk[1, 3] = Sk[2, 2] = 1.0
-        Sk[3, 0] = 1.0
+        Sk[0, m0 + 2] = Sk[1, m0 + 1] = Sk[2, m0] = 1.0
+        Sk[3, :nr] = R[0]
     Y = np.zeros((rec.C.shape[0], N))
     Y[:, i0:] = rec.C
     Y += rec.Dd @ Sk
@@ -616,7 +625,7 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     if pf is not None:
         Bf, gch = pf
         rate_row = np.zeros(N)
-        rate_row[1] = 1.0                           # theta'[k]
+        rate_row[:nr] = R[1]                        # theta'[k]
         e_rate_gd = float(rate_row @ Sigma @ Y[p + 1])
         pr = sam.proper
         dc = -pr.C @ np.linalg.solve(pr.A, Bf)      # DC gain forcing -> channels

@@ -9,6 +9,12 @@ whose stationary covariance solves ``A_aug P + P A_aug' + G_aug G_aug' = 0``. Ev
 variance and cross-covariance is read off ``C_aug P C_aug'``. Outputs that need ``r''`` (white
 noise) are refused. The gyrocompass's bilinear forcing ``theta'' gamma`` is evaluated in the
 smooth-roll (Stratonovich) sense: ``E[X o X'^T] = P A_aug' + G_aug G_aug' / 2``.
+
+The roll state ``x_r`` has two states per component of the roll (one component except in
+the spectrum form); the instruments are driven by ``(r, r') = R x_r`` (``R`` from
+:meth:`~gyro_nodes.core.roll.RollProcess.output_rows`: the sums of the components' states),
+and ``G_aug`` has a column per independent white noise. The measurement noise of a
+spectrum roll (``noise_variance``) is the IMU's, not the ship's: no number here includes it.
 """
 
 import math
@@ -17,7 +23,7 @@ import numpy as np
 from scipy.linalg import matrix_balance, solve_continuous_lyapunov, solve_sylvester
 
 from .errors import InfiniteVarianceError, ParameterError
-from .roll import RollProcess
+from .roll import RollProcess, noise_gram
 
 __all__ = ['AugmentedSystem', 'ChannelStats', 'stationary_stats', 'harmonic_response',
            'estimate_floor', 'lyapunov', 'stratonovich_product_mean']
@@ -111,14 +117,17 @@ class AugmentedSystem:
     Attributes
     ----------
     A, G : ndarray
-        ``X' = A X + G w`` (``G = 0`` under harmonic roll).
+        ``X' = A X + G w`` (``G = 0`` under harmonic roll); ``G`` (N,) for one white noise,
+        (N, K) for the K independent ones of a spectrum roll.
     C : ndarray (p, N)
         Output rows for the instrument channels (rows of infinite-variance channels are
         ``nan``).
     infinite : dict
         channel -> reason, for outputs that white noise reaches.
     n_roll : int
-        Number of roll states (2); the instrument states follow.
+        Number of roll states (2 per component); the instrument states follow.
+    roll_rows : ndarray (2, N)
+        ``(r, r') = roll_rows X``: the roll input and its derivative.
     """
 
     def __init__(self, roll, instrument):
@@ -130,18 +139,22 @@ class AugmentedSystem:
         pr = self.input_system.proper()
         self.proper = pr
         F, G = roll.shaping_filter()
+        R = roll.output_rows()
+        nr = R.shape[1]
         n = pr.order
-        N = 2 + n
+        N = nr + n
         A = np.zeros((N, N))
-        A[:2, :2] = F
-        A[2:, 0] = pr.b
-        A[2:, 2:] = pr.A
+        A[:nr, :nr] = F
+        A[nr:, :nr] = np.outer(pr.b, R[0])
+        A[nr:, nr:] = pr.A
         self.A = A
-        self.G = np.concatenate([G, np.zeros(n)])
-        self.n_roll = 2
+        self.G = np.concatenate([G, np.zeros((n,) + G.shape[1:])])
+        self.n_roll = nr
+        self.roll_rows = np.zeros((2, N))
+        self.roll_rows[:, :nr] = R
         self.infinite = {}
         C = np.zeros((len(instrument.channels), N))
-        Fi = np.eye(2)
+        Fi = np.eye(nr)
         for i in range(pr.d.shape[1]):
             if i >= 2 and roll.is_random:
                 for ch, name in enumerate(instrument.channels):
@@ -150,9 +163,9 @@ class AugmentedSystem:
                         self.infinite[name] = (
                             f'it depends directly on {sym}, which is white noise under '
                             'irregular roll (MODELS.md 1.1)')
-            C[:, :2] += np.outer(pr.d[:, i], Fi[0])
+            C[:, :nr] += np.outer(pr.d[:, i], R[0] @ Fi)      # r^(i) = R[0] F^i x_r
             Fi = Fi @ F
-        C[:, 2:] += pr.C
+        C[:, nr:] += pr.C
         self.C = C
         self._P = None
         self._Pb = None
@@ -166,7 +179,7 @@ class AugmentedSystem:
         if not self.roll.is_random:
             raise ParameterError('form', 'harmonic', 'regular roll has no stationary covariance')
         if self._P is None:
-            self._P = lyapunov(self.A, np.outer(self.G, self.G))
+            self._P = lyapunov(self.A, self.noise_gram())
         return self._P
 
     def variance(self, row, rtol=1e-6):
@@ -184,7 +197,7 @@ class AugmentedSystem:
         P = self.covariance()
         var = float(row @ P @ row)
         if self._Pb is None:
-            self._Pb = lyapunov(self.A, np.outer(self.G, self.G), balance=True)
+            self._Pb = lyapunov(self.A, self.noise_gram(), balance=True)
         var_b = float(row @ self._Pb @ row)
         if var < 0 or abs(var - var_b) > rtol * max(abs(var), abs(var_b)):
             raise ArithmeticError(
@@ -192,6 +205,10 @@ class AugmentedSystem:
                 f'{var_b:.6g} from two solutions): the instrument is too stiff against the '
                 'roll (time scales too far apart)')
         return var
+
+    def noise_gram(self):
+        """``G G'`` of the augmented system."""
+        return noise_gram(self.G)
 
     def output_row(self, channel):
         idx = self.instrument.channel_index(channel)
@@ -203,11 +220,14 @@ class AugmentedSystem:
 def stratonovich_product_mean(aug, row, state_index=1):
     """``E[x_j' o y]`` for ``y = row . X`` and ``x_j = X[state_index]``, smooth-roll sense.
 
-    With ``state_index = 1`` (the roll state ``r'``) this is ``E[r'' y]``.
+    ``state_index`` is an index of ``X`` or a row (N,) of it. With ``state_index = 1``
+    (the roll state ``r'``; in general the row ``aug.roll_rows[1]``) this is ``E[r'' y]``.
     """
     P = aug.covariance()
-    M = P @ aug.A.T + 0.5 * np.outer(aug.G, aug.G)
-    return float(row @ M[:, state_index])
+    M = P @ aug.A.T + 0.5 * aug.noise_gram()
+    if np.ndim(state_index) == 0:
+        return float(row @ M[:, state_index])
+    return float(row @ M @ state_index)
 
 
 class ChannelStats(dict):
@@ -219,7 +239,7 @@ def _compass_means(aug):
     inst = aug.instrument
     Bf, prod_channel = inst.product_forcing()
     row_g = aug.output_row(prod_channel)
-    Ef = stratonovich_product_mean(aug, row_g, 1)
+    Ef = stratonovich_product_mean(aug, row_g, 1 if aug.n_roll == 2 else aug.roll_rows[1])
     pr = aug.proper
     xi_mean = -np.linalg.solve(pr.A, Bf * Ef)
     return Ef, pr.C @ xi_mean
@@ -230,7 +250,8 @@ def _quadratic_forcing_variance(aug, channel):
 
     For Gaussian ``X``, ``f = theta'' gamma`` has autocovariance (Isserlis)
     ``C_f(tau) = K_aa(tau) K_gg(tau) + K_ag(tau) K_ga(tau)`` with ``a = theta''``, whose
-    white part is ``sigma_w^2 K_gg(0) delta(tau)``. The response ``h(t) = c e^{A t} B_f``
+    white part is ``sigma_w^2 K_gg(0) delta(tau)`` (``sigma_w^2 = sum_i sigma_w,i^2`` for a
+    spectrum roll, whose ``theta'' = sum_i theta_i''``). The response ``h(t) = c e^{A t} B_f``
     gives ``Var = Int C_f(tau) R_h(tau) dtau``, ``R_h(tau) = c e^{A|tau|} W c'``; each term is
     an integral of a product of three matrix exponentials, solved as one Kronecker-sum
     linear system. :mod:`gyro_nodes.core.product_spectrum` computes the same number in the
@@ -244,9 +265,8 @@ def _quadratic_forcing_variance(aug, channel):
     P = aug.covariance()
     A = aug.A
     g = aug.output_row(prod_channel)
-    e2 = np.zeros(A.shape[0])
-    e2[1] = 1.0
-    sw2 = float(aug.G[1] ** 2)
+    e2 = aug.roll_rows[1]                 # theta' (a sum of states in the spectrum form)
+    sw2 = float(e2 @ aug.noise_gram() @ e2)   # intensity of the white part of theta
     Rh0 = float(c @ W @ c)
     total = sw2 * float(g @ P @ g) * Rh0
     # tau > 0 pieces: (u1' e^{A t} v1) (u2' e^{A t} v2) (c' e^{Ai t} W c)
