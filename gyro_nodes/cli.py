@@ -30,10 +30,11 @@ from typing import Callable, Union
 
 import numpy as np
 
-from .cli_args import key_values
+from .cli_args import add_roll_arguments, key_values, roll_params
 from .core.errors import InfiniteVarianceError, ParameterError
 
-__all__ = ['main', 'build_parser', 'Subcommand', 'SUBCOMMANDS', 'reproduce_rows']
+__all__ = ['main', 'build_parser', 'Subcommand', 'SUBCOMMANDS', 'reproduce_rows',
+           'add_roll_arguments', 'roll_params']
 
 PROG = 'gyro-errors'
 ARCMIN = 180.0 * 60.0 / math.pi
@@ -72,9 +73,10 @@ def _add_model_arguments(p, roll=True):
     p.add_argument('model', metavar='MODEL',
                    help='gyrotachometer, gyrostabilizer, gyropendulum or gyrocompass')
     if roll:
-        p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE',
-                       help='roll parameter: form=angle|rate|harmonic, variance, mu, lam or '
-                       'nu, amplitude, omega, phase (default: the paper roll of the model)')
+        add_roll_arguments(p, 'roll parameter: form=angle|rate|harmonic|spectrum, variance, '
+                           'mu, lam or nu, amplitude, omega, phase, noise_variance; a list '
+                           'a,b,... per component for spectrum (default: the paper roll of '
+                           'the model)')
     p.add_argument('--param', action='append', default=[], metavar='KEY=VALUE',
                    help='instrument parameter (default: the paper example)')
     p.add_argument('--json', action='store_true', help='one JSON object on stdout')
@@ -88,7 +90,7 @@ def _model_and_roll(args):
     from .core import RollProcess, default_roll_for, make_instrument
 
     inst = make_instrument(args.model, _key_values(args.param, '--param'))
-    given = _key_values(getattr(args, 'roll', []), '--roll', strings=('form',))
+    given = roll_params(getattr(args, 'roll', []), getattr(args, 'roll_file', None))
     default = default_roll_for(inst)
     if 'form' not in given:
         given['form'] = default.form

@@ -10,7 +10,7 @@ import sys
 
 from .core.errors import ParameterError
 
-__all__ = ['key_values', 'exits_on_bag_errors']
+__all__ = ['key_values', 'exits_on_bag_errors', 'add_roll_arguments', 'roll_params']
 
 PROG = 'gyro-errors'
 
@@ -52,6 +52,72 @@ def key_values(items, option, strings=()):
             out[key] = float(value)
         except ValueError:
             raise ParameterError(key, value, 'must be a number') from None
+    return out
+
+
+def add_roll_arguments(p, help_text):
+    """``--roll KEY=VALUE`` (repeatable) and ``--roll-file FILE.yaml`` on parser ``p``."""
+    p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE', help=help_text)
+    p.add_argument('--roll-file', metavar='FILE.yaml',
+                   help='YAML mapping of roll keys (as --roll; lists, one value per '
+                   'component, for form: spectrum); a --roll given beside it replaces its key')
+
+
+def _roll_value(key, value, where):
+    if key == 'form':
+        return str(value).strip()
+    if isinstance(value, str):
+        parts = [v.strip() for v in value.split(',')]
+        try:
+            nums = [float(v) for v in parts]
+        except ValueError:
+            raise ParameterError(key, value, f'must be a number or a list a,b,... ({where})'
+                                 ) from None
+        return nums if len(parts) > 1 else nums[0]
+    if isinstance(value, (list, tuple)):
+        return [_roll_value(key, v, where) for v in value]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(key, value, f'must be a number or a list of numbers ({where})')
+    return float(value)
+
+
+def roll_params(items, roll_file=None, option='--roll'):
+    """The roll keys of ``--roll-file`` then ``--roll`` items (which replace a key of the
+    file), values as floats or lists of floats (``a,b,...`` on the command line).
+
+    Raises
+    ------
+    ParameterError
+        A malformed item, a key given twice in ``--roll``, an unreadable or malformed file.
+    """
+    out = {}
+    if roll_file:
+        import yaml
+
+        try:
+            with open(roll_file, encoding='utf-8') as f:
+                doc = yaml.safe_load(f)
+        except OSError as e:
+            raise ParameterError('roll-file', roll_file, f'cannot be read: {e.strerror}'
+                                 ) from None
+        except yaml.YAMLError as e:
+            raise ParameterError('roll-file', roll_file, f'is not YAML: {" ".join(str(e).split())}'
+                                 ) from None
+        if not isinstance(doc, dict):
+            raise ParameterError('roll-file', roll_file, 'should hold a mapping of roll keys '
+                                 '(form: spectrum, variance: [...], ...)')
+        for key, value in doc.items():
+            out[str(key)] = _roll_value(str(key), value, roll_file)
+    seen = set()
+    for item in items:
+        key, sep, value = item.partition('=')
+        key, value = key.strip(), value.strip()
+        if not sep or not key:
+            raise ParameterError(option, item, 'expected KEY=VALUE')
+        if key in seen:
+            raise ParameterError(key, value, f'given twice in {option}')
+        seen.add(key)
+        out[key] = _roll_value(key, value, option)
     return out
 
 

@@ -39,7 +39,8 @@ from .core.simulate import SampledSimulation
 from .core.stats import REASONS, ChannelStatistics, SampleGate, batch_length
 from .core.theory import harmonic_response, stationary_stats
 
-__all__ = ['RollInfo', 'roll_info_json', 'parse_roll_info', 'InstrumentPipeline',
+__all__ = ['RollInfo', 'roll_info_json', 'parse_roll_info', 'spectrum_node_params',
+           'SPECTRUM_NODE_PARAMS', 'InstrumentPipeline',
            'INSTRUMENT_COUNTS', 'EstimatorInput', 'EstimatorPipeline', 'STAT_FIELDS',
            'REJECT_KEYS', 'channel_theory', 'parse_limits', 'summary_status', 'is_given']
 
@@ -71,7 +72,9 @@ def _nolog(level, text, throttle=False):
 # ------------------------------------------------------------------------------------------
 _ROLL_KEYS = {'angle': ('form', 'variance', 'mu', 'lam'),
               'rate': ('form', 'variance', 'mu', 'lam'),
-              'harmonic': ('form', 'amplitude', 'omega', 'phase')}
+              'harmonic': ('form', 'amplitude', 'omega', 'phase'),
+              # lists, one value per component (RollProcess.as_dict)
+              'spectrum': ('form', 'variance', 'mu', 'lam', 'noise_variance')}
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,40 @@ def roll_info_json(roll, rate_hz, seed, epoch, t0_ns, frame_id, realtime, node):
     return json.dumps(rec, sort_keys=True)
 
 
+#: The roll_generator node's double-array parameters of the spectrum form, by roll key
+#: (ROS parameters keep the type they are declared with, and ``variance``, ``mu``, ``lam``,
+#: ``nu`` are doubles for the angle and rate forms).
+SPECTRUM_NODE_PARAMS = {'variance': 'spectrum_variance', 'mu': 'spectrum_mu',
+                        'lam': 'spectrum_lam', 'nu': 'spectrum_nu'}
+
+
+def spectrum_node_params(values):
+    """The spectrum roll's keys (:meth:`RollProcess.from_params`) from the roll_generator's
+    parameter values: the non-empty ``spectrum_*`` arrays and ``noise_variance``.
+
+    A :class:`ParameterError` of the core built from them should be renamed with
+    :func:`spectrum_node_error` so that it names the node's parameter.
+    """
+    out = {'form': 'spectrum'}
+    for key, name in SPECTRUM_NODE_PARAMS.items():
+        v = values.get(name)
+        if v is not None and len(v) > 0:
+            out[key] = list(v)
+    nv = values.get('noise_variance')
+    if nv is not None and not (isinstance(nv, float) and math.isnan(nv)):
+        out['noise_variance'] = nv
+    return out
+
+
+def spectrum_node_error(e):
+    """A core refusal of a spectrum roll renamed after the node's parameter (``mu[1]`` ->
+    ``spectrum_mu[1]``)."""
+    head, sep, tail = e.name.partition('[')
+    if head in SPECTRUM_NODE_PARAMS:
+        return ParameterError(SPECTRUM_NODE_PARAMS[head] + sep + tail, e.value, e.reason)
+    return e
+
+
 def parse_roll_info(text):
     """Parse a ``roll/params`` record; raises ValueError (or ParameterError) if it is bad."""
     rec = json.loads(text)
@@ -112,6 +149,9 @@ def parse_roll_info(text):
     form = rec.get('form')
     if form not in _ROLL_KEYS:
         raise ValueError(f'roll/params: unknown form {form!r}')
+    missing = [k for k in _ROLL_KEYS[form] if k not in rec]
+    if missing:
+        raise ValueError(f'roll/params: the {form} roll needs {", ".join(missing)}')
     roll = RollProcess.from_params({k: rec[k] for k in _ROLL_KEYS[form]})
     rate_hz = float(rec['rate_hz'])
     dt_s = float(rec.get('dt_s', 1.0 / rate_hz))

@@ -44,7 +44,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from .cli_args import exits_on_bag_errors, key_values
+from .cli_args import add_roll_arguments, exits_on_bag_errors, roll_params
 from .core.errors import ParameterError
 from .core.instruments import MODELS, make_instrument
 from .core.roll import RollGenerator, RollProcess
@@ -55,6 +55,7 @@ from .pipeline import (
     RollInfo,
     parse_roll_info,
     roll_info_json,
+    spectrum_node_params,
 )
 
 __all__ = ['ParamFile', 'ReplayResult', 'replay_bag', 'write_roll_bag', 'configure', 'run',
@@ -63,7 +64,8 @@ __all__ = ['ParamFile', 'ReplayResult', 'replay_bag', 'write_roll_bag', 'configu
 _NS = 1_000_000_000
 #: Start of the roll of ``roll-bag`` unless ``--t0-ns`` (2023-11-14T22:13:20Z).
 DEFAULT_T0_NS = 1_700_000_000 * _NS
-_ROLL_PARAM_KEYS = ('form', 'variance', 'mu', 'lam', 'nu', 'amplitude', 'omega', 'phase')
+_ROLL_PARAM_KEYS = ('form', 'variance', 'mu', 'lam', 'nu', 'amplitude', 'omega', 'phase',
+                    'noise_variance')
 _ESTIMATOR_DEFAULTS = {'window_s': 600.0, 'max_gap_s': 1.0, 'settle_s': 0.0,
                        'batch_factor': 20.0, 'limits': [], 'publish_hz': 1.0}
 _IMU = 'sensor_msgs/msg/Imu'
@@ -469,9 +471,13 @@ def _qos_of(reader, topic, default=None):
 
 def _roll_without_params(reader, ship, params, roll):
     """Roll law and step of a ship whose bag has no roll/params (CLI, parameter file)."""
-    given = {k: v for k, v in params.params_for(f'{ship.ns}/roll_generator').items()
-             if k in _ROLL_PARAM_KEYS + ('rate_hz',)}
-    given = _floats(given, _ROLL_PARAM_KEYS + ('rate_hz',))
+    section = params.params_for(f'{ship.ns}/roll_generator')
+    given = {k: v for k, v in section.items() if k in _ROLL_PARAM_KEYS + ('rate_hz',)}
+    if section.get('form') == 'spectrum':     # the node's spectrum_* arrays
+        given = {**spectrum_node_params(section),
+                 **_floats(given, ('rate_hz', 'noise_variance'))}
+    else:
+        given = _floats(given, _ROLL_PARAM_KEYS + ('rate_hz',))
     given.update(roll or {})
     rate_hz = given.pop('rate_hz', None)
     if not any(k in given for k in _ROLL_PARAM_KEYS):
@@ -657,13 +663,13 @@ def write_roll_bag(out, roll, rate_hz, duration_s, seed, *, t0_ns=DEFAULT_T0_NS,
         bag.write(params_topic, serialize_message(String(data=text)), t0_ns)
         for k0 in range(0, n, block):
             m = min(block, n - k0)
-            _, x = gen.next(m)
+            _, x, angle = gen.next_measured(m)      # the angle with the IMU's noise, if any
             k = np.arange(k0, k0 + m, dtype=np.int64)
             t = t0_ns + (k * (_NS * den)) // num
             if roll.form == 'rate':
                 rows = roll_to_imu_batch(t, None, x[:, 0], frame_id)
             else:
-                rows = roll_to_imu_batch(t, x[:, 0], x[:, 1], frame_id)
+                rows = roll_to_imu_batch(t, angle, x[:, 1], frame_id)
             bag.write_many([(imu_topic, t, rows)])
     return n
 
@@ -684,13 +690,14 @@ def _qos(profile):
 # ------------------------------------------------------------------------------------------
 # command line
 # ------------------------------------------------------------------------------------------
-def _key_values(items, option):
-    """``--roll KEY=VALUE`` items: the command line's parser, limited to roll keys."""
-    out = key_values(items, option, strings=('form',))
+def _key_values(items, option, roll_file=None):
+    """``--roll-file`` and ``--roll KEY=VALUE`` items: the command line's parser
+    (:func:`gyro_nodes.cli_args.roll_params`), limited to roll keys."""
+    out = roll_params(items, roll_file, option)
     for key, value in out.items():
         if key not in _ROLL_PARAM_KEYS + ('rate_hz',):
             raise ParameterError(key, value, 'is not a roll parameter (form, variance, mu, '
-                                 'lam, nu, amplitude, omega, phase, rate_hz)')
+                                 'lam, nu, amplitude, omega, phase, noise_variance, rate_hz)')
     return out
 
 
@@ -708,9 +715,9 @@ def configure(p):
     p.add_argument('--param-file', metavar='YAML', help='ROS 2 parameter file of the nodes '
                    '(instrument and estimator parameters; the roll when the bag has no '
                    'roll/params)')
-    p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE',
-                   help='roll parameter for a bag without roll/params: form, variance, mu, '
-                   'lam or nu, amplitude, omega, phase, rate_hz')
+    add_roll_arguments(p, 'roll parameter for a bag without roll/params: form, variance, mu, '
+                       'lam or nu, amplitude, omega, phase, noise_variance (lists a,b,... for '
+                       'spectrum), rate_hz')
     p.add_argument('--publish-hz', type=float, metavar='HZ', help='rate of /diagnostics and '
                    "the statistics topics on the roll time (default: the estimator's, 1)")
     p.add_argument('--copy-input', action='store_true',
@@ -760,8 +767,9 @@ def run(args):
     """``gyro-errors replay``; returns the exit code (3 for a damaged bag)."""
     result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
                         models=args.models, param_file=args.param_file,
-                        roll=_key_values(args.roll, '--roll'), publish_hz=args.publish_hz,
-                        copy_input=args.copy_input, chunk_s=args.chunk_s)
+                        roll=_key_values(args.roll, '--roll', args.roll_file),
+                        publish_hz=args.publish_hz, copy_input=args.copy_input,
+                        chunk_s=args.chunk_s)
     if args.json:
         doc = {'summaries': result.summaries, 'instruments': result.instruments,
                'roll_messages': result.roll_messages, 'written': result.written,
@@ -775,9 +783,9 @@ def run(args):
 def configure_roll_bag(p):
     """Arguments of ``gyro-errors roll-bag``."""
     p.add_argument('out', metavar='OUT_BAG', help='output bag directory')
-    p.add_argument('--roll', action='append', default=[], metavar='KEY=VALUE',
-                   help='roll parameter: form=angle|rate|harmonic, variance, mu, lam or nu, '
-                   'amplitude, omega, phase (default: the angle form of MODELS.md 1.1)')
+    add_roll_arguments(p, 'roll parameter: form=angle|rate|harmonic|spectrum, variance, mu, '
+                       'lam or nu, amplitude, omega, phase, noise_variance (lists a,b,... for '
+                       'spectrum; default: the angle form of MODELS.md 1.1)')
     p.add_argument('--rate', type=float, default=20.0, metavar='HZ',
                    help='sample rate, Hz (default 20)')
     p.add_argument('--duration', type=float, default=600.0, metavar='SECONDS',
@@ -795,7 +803,7 @@ def configure_roll_bag(p):
 @exits_on_bag_errors
 def run_roll_bag(args):
     """``gyro-errors roll-bag``; returns the exit code."""
-    given = _key_values(args.roll, '--roll')
+    given = _key_values(args.roll, '--roll', args.roll_file)
     given.pop('rate_hz', None)
     roll = RollProcess.from_params(given)
     n = write_roll_bag(args.out, roll, args.rate, args.duration, args.seed, t0_ns=args.t0_ns,

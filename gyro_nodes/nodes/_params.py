@@ -27,7 +27,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.parameter import Parameter
 
-__all__ = ['Spec', 'ParameterTable', 'float_spec', 'core_spec']
+__all__ = ['Spec', 'ParameterTable', 'float_spec', 'float_array_spec', 'core_spec']
 
 _INF = float('inf')
 
@@ -40,7 +40,8 @@ class Spec:
     ----------
     name : str
     default : object
-        bool, int, float, str or list of str (the ROS type follows it).
+        bool, int, float, str or list of str (the ROS type follows it); a list of floats
+        with ``extra={'type': 'double_array'}`` (:func:`float_array_spec`).
     description : str
     low, high : float or None
         Bounds (None: unbounded).
@@ -103,14 +104,24 @@ class Spec:
                         step=0.0,
                     )
                 ]
-        if isinstance(self.default, list) and not self.default:
+        if self.is_double_array and not self.default:
+            d.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+        elif isinstance(self.default, list) and not self.default:
             d.type = ParameterType.PARAMETER_STRING_ARRAY
         return d
+
+    @property
+    def is_double_array(self):
+        return self.extra.get('type') == 'double_array'
 
     def declared_default(self):
         """The value to declare (an empty list needs its type spelled out)."""
         if isinstance(self.default, list) and not self.default:
-            return Parameter.Type.STRING_ARRAY
+            return (
+                Parameter.Type.DOUBLE_ARRAY
+                if self.is_double_array
+                else Parameter.Type.STRING_ARRAY
+            )
         return self.default
 
 
@@ -119,6 +130,21 @@ def float_spec(
 ):
     """A double parameter (``default`` made a float)."""
     return Spec(name, float(default), description, low, high, low_open, high_open, **kw)
+
+
+def float_array_spec(name, description):
+    """A double-array parameter, empty (not given) by default."""
+    return Spec(name, [], description, extra={'type': 'double_array'})
+
+
+def _as_value(spec, value):
+    """A parameter value as the table keeps it: a double given as an integer is a float,
+    an array is a list (rclpy gives ``array.array``), an unset array is empty."""
+    if isinstance(spec.default, list):
+        return [] if value is None else list(value)
+    if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
 
 
 def core_spec(name, param, group=None):
@@ -163,10 +189,7 @@ class ParameterTable:
         self.values = {}
         for s in specs:
             p = node.declare_parameter(s.name, s.declared_default(), s.descriptor())
-            value = p.value
-            if isinstance(s.default, float) and isinstance(value, int):
-                value = float(value)
-            self.values[s.name] = [] if value is None and isinstance(s.default, list) else value
+            self.values[s.name] = _as_value(s, p.value)
         self._startup_groups()
 
     # -- groups ------------------------------------------------------------------
@@ -219,10 +242,7 @@ class ParameterTable:
         v = dict(self.values)
         for p in params:
             if p.name in self.specs:
-                value = p.value
-                if isinstance(self.specs[p.name].default, float) and isinstance(value, int):
-                    value = float(value)
-                v[p.name] = value
+                v[p.name] = _as_value(self.specs[p.name], p.value)
         return v
 
     def check(self, values):

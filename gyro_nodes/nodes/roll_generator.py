@@ -24,6 +24,18 @@ queue with the driver's timer); across processes it is not, use a ``rate_factor`
 
 Every change of a roll parameter (or ``rate_hz``, ``seed``) starts a new stream, with a new
 ``epoch`` in ``roll/params``, from the stationary distribution.
+
+Spectrum form
+-------------
+``form: spectrum`` (a sea of K independent angle-form components) takes its components
+from the double arrays ``spectrum_variance``, ``spectrum_mu`` and ``spectrum_lam`` or
+``spectrum_nu`` (one value each per component; write them as floats, ``[0.02, 0.01]``) and
+the measurement-noise variance ``noise_variance``. They are separate parameters because a
+ROS parameter keeps the type it is declared with: ``variance``, ``mu``, ``lam``, ``nu`` are
+doubles for the other forms, and a file giving one of them a list would be refused at
+start-up (a dynamically typed parameter would lose the type check of every form). The
+published angle carries the measurement noise (``noise_variance``, an IMU's error), the
+rate does not; ``roll/params`` carries the arrays.
 """
 
 import math
@@ -39,11 +51,12 @@ from std_msgs.msg import String
 
 from gyro_nodes.core.errors import ParameterError
 from gyro_nodes.core.roll import ROLL_DEFAULTS, RollGenerator, RollProcess
+from gyro_nodes.pipeline import spectrum_node_error, spectrum_node_params
 from msgs_util.convert import ns_to_stamp
 
 from ._cdr import ImuCodec
 from ._common import QOS_CLOCK, QOS_DATA, QOS_LATCHED, ROLL_IMU, ROLL_PARAMS, roll_info_json, run
-from ._params import ParameterTable, Spec, float_spec
+from ._params import ParameterTable, Spec, float_array_spec, float_spec
 
 __all__ = ['RollGeneratorNode', 'SPECS', 'main']
 
@@ -51,7 +64,12 @@ _ANG = ROLL_DEFAULTS['angle']
 _HARM = ROLL_DEFAULTS['harmonic']
 
 SPECS = [
-    Spec('form', 'angle', "roll model: 'angle' (MODELS.md 1.1), 'rate' (1.2) or 'harmonic' (1.3)"),
+    Spec(
+        'form',
+        'angle',
+        "roll model: 'angle' (MODELS.md 1.1), 'rate' (1.2), 'harmonic' (1.3) or 'spectrum' "
+        '(a sum of angle-form components: spectrum_* arrays)',
+    ),
     float_spec(
         'variance',
         _ANG['variance'],
@@ -77,6 +95,23 @@ SPECS = [
         low_open=True,
         ranged=False,
         group='freq',
+    ),
+    float_array_spec(
+        'spectrum_variance', 'spectrum form: variance of each component of theta (rad^2), >= 0'
+    ),
+    float_array_spec('spectrum_mu', 'spectrum form: mu of each component (1/s), > 0'),
+    float_array_spec(
+        'spectrum_lam', 'spectrum form: lam of each component (1/s), > 0; give lam or nu'
+    ),
+    float_array_spec(
+        'spectrum_nu', 'spectrum form: nu of each component (1/s), > its mu; give lam or nu'
+    ),
+    float_spec(
+        'noise_variance',
+        0.0,
+        'spectrum form: variance of the white measurement noise on the published angle '
+        '(rad^2); not part of the motion',
+        0.0,
     ),
     float_spec('amplitude', _HARM['amplitude'], 'harmonic roll amplitude theta0 (rad)', 0.0),
     float_spec('omega', _HARM['omega'], 'harmonic roll frequency (rad/s)', 0.0, low_open=True),
@@ -125,6 +160,11 @@ _STREAM_KEYS = (
     'mu',
     'lam',
     'nu',
+    'spectrum_variance',
+    'spectrum_mu',
+    'spectrum_lam',
+    'spectrum_nu',
+    'noise_variance',
     'amplitude',
     'omega',
     'phase',
@@ -143,8 +183,13 @@ def roll_from_values(values):
         keys = ('amplitude', 'omega', 'phase')
     elif form in ('angle', 'rate'):
         keys = ('variance', 'mu', 'lam', 'nu')
+    elif form == 'spectrum':
+        try:
+            return RollProcess.from_params(spectrum_node_params(values))
+        except ParameterError as e:
+            raise spectrum_node_error(e) from None
     else:
-        raise ParameterError('form', form, "must be 'angle', 'rate' or 'harmonic'")
+        raise ParameterError('form', form, "must be 'angle', 'rate', 'harmonic' or 'spectrum'")
     return RollProcess.from_params(form=form, **ParameterTable.given(values, keys))
 
 
@@ -373,11 +418,11 @@ class RollGeneratorNode(Node):
             return 0
         if self._t0_ns is None:
             self._start(self._now_ns())
-        _, x = self._gen.next(n)
+        _, x, angle = self._gen.next_measured(n)  # the angle with the IMU's noise, if any
         if self.roll.form == 'rate':
             angles, rates = [None] * n, x[:, 0].tolist()
         else:
-            angles, rates = x[:, 0].tolist(), x[:, 1].tolist()
+            angles, rates = angle.tolist(), x[:, 1].tolist()
         pub = self._pub
         clock_pub = self._clock_pub
         codec = self._codec
