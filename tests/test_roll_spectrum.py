@@ -469,3 +469,131 @@ def test_cli_refusals_exit_2(tmp_path, capsys, text, args, match):
         path.write_text(text)
     assert main(['theory', 'gyrostabilizer', '--roll-file', str(path), *args]) == 2
     assert match in capsys.readouterr().err
+
+
+# -- the nodes ------------------------------------------------------------------------------
+NODE_TIMEOUT = 20.0
+
+
+def test_roll_generator_spectrum_from_a_parameter_file_drives_an_instrument(
+    ros_context, ros_executor, spin_until, unique_topic, tmp_path
+):
+    """A roll_generator with a two-band sea (and measurement noise) from a YAML parameter
+    file: ``roll/params`` carries the arrays, the published angle is the generator's
+    measured angle for the seed, and a gyrostabilizer node takes the roll and gives the
+    core's sampled path on those samples."""
+    from sensor_msgs.msg import Imu, JointState
+    from std_msgs.msg import String
+
+    from gyro_nodes.core.simulate import SampledSimulation
+    from gyro_nodes.nodes._common import QOS_DATA, QOS_LATCHED
+    from gyro_nodes.nodes.instrument import InstrumentNode
+    from gyro_nodes.nodes.roll_generator import RollGeneratorNode
+    from msgs_util.convert import euler_angle
+
+    path = tmp_path / 'sea.yaml'
+    path.write_text(
+        '/**:\n'
+        '  ros__parameters:\n'
+        '    form: spectrum\n'
+        '    spectrum_variance: [0.02, 0.01]\n'
+        '    spectrum_mu: [0.1, 0.25]\n'
+        '    spectrum_lam: [0.58, 1.6]\n'
+        '    noise_variance: 1.0e-6\n'
+        '    rate_hz: 20.0\n'
+        '    seed: 12\n'
+        '    realtime: false\n'
+    )
+    args = ['--ros-args', '--params-file', str(path)]
+    gen = RollGeneratorNode(context=ros_context, namespace=unique_topic, autostart=False,
+                            cli_args=args)
+    inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=unique_topic,
+                          cli_args=args)
+    roll = RollProcess.from_params({**SEA2, 'noise_variance': 1e-6})
+    assert gen.roll == roll
+    assert list(gen.get_parameter('spectrum_mu').value) == [0.1, 0.25]
+    from rclpy.node import Node
+
+    tap = Node('tap', namespace=unique_topic, context=ros_context)
+    for node in (gen, inst, tap):
+        ros_executor.add_node(node)
+    imu, out = [], []
+    tap.create_subscription(Imu, 'roll/imu', imu.append, QOS_DATA)
+    tap.create_subscription(JointState, 'gyrostabilizer/output', out.append, QOS_DATA)
+    assert spin_until(ros_executor, lambda: gen._pub.get_subscription_count() >= 2,
+                      NODE_TIMEOUT)
+    gen.announce()
+    assert spin_until(ros_executor, lambda: inst.roll_info is not None, NODE_TIMEOUT)
+    assert inst.roll_info.roll == roll and inst.roll_info.dt_s == 0.05
+    n = 300
+    assert gen.publish_next(n) == n
+    assert spin_until(ros_executor, lambda: len(imu) == n and len(out) == n, NODE_TIMEOUT), (
+        len(imu), len(out))
+    params = []
+    tap.create_subscription(String, 'roll/params', params.append, QOS_LATCHED)
+    assert spin_until(ros_executor, lambda: params, NODE_TIMEOUT)
+    rec = json.loads(params[-1].data)
+    assert rec['form'] == 'spectrum' and rec['K'] == 2 and rec['noise_variance'] == 1e-6
+    assert rec['variance'] == [0.02, 0.01] and rec['mu'] == [0.1, 0.25]
+    assert rec['lam'] == [0.58, 1.6] and len(rec['period_s']) == 2 and rec['seed'] == 12
+    _, x, meas = RollGenerator(roll, 0.05, np.random.default_rng(12)).next_measured(n)
+    q = np.array([[m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w]
+                  for m in imu])
+    angle = euler_angle(q, 'x')
+    rate = np.array([m.angular_velocity.x for m in imu])
+    np.testing.assert_allclose(angle, meas, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rate, x[:, 1], rtol=0, atol=1e-12)
+    assert np.std(angle - x[:, 0]) > 0.5e-3          # the noise is there (sd 1e-3)
+    sim = SampledSimulation(make_instrument('gyrostabilizer'), 0.05, base='angle', roll=roll)
+    expected = sim.process(angle, rate)
+    got = np.array([list(m.position) for m in out])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    assert inst.counts['processed'] == n
+
+
+@pytest.mark.parametrize('params, match', [
+    ({'form': 'spectrum'}, 'spectrum_variance = None: is required'),
+    ({'form': 'spectrum', 'spectrum_variance': [0.01, 0.02], 'spectrum_mu': [0.1, 0.2],
+      'spectrum_lam': [0.5]}, 'spectrum_lam = .*has 1 components'),
+    ({'form': 'spectrum', 'spectrum_variance': [0.01], 'spectrum_mu': [0.1],
+      'spectrum_nu': [0.05]}, r'spectrum_nu\[0\] = 0.05: must exceed mu'),
+])
+def test_roll_generator_refuses_a_bad_spectrum(ros_context, params, match):
+    from rclpy.parameter import Parameter
+
+    from gyro_nodes.nodes.roll_generator import RollGeneratorNode
+
+    with pytest.raises(ParameterError, match=match):
+        RollGeneratorNode(context=ros_context, autostart=False,
+                          parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def test_roll_generator_spectrum_changes_at_run_time(ros_context):
+    """Setting the arrays at run time: a length mismatch is refused with its reason and
+    changes nothing; the arrays set together start a new stream with K = 3."""
+    from rclpy.parameter import Parameter
+
+    from gyro_nodes.nodes.roll_generator import RollGeneratorNode
+
+    start = {'form': 'spectrum', 'spectrum_variance': SEA2['variance'],
+             'spectrum_mu': SEA2['mu'], 'spectrum_lam': SEA2['lam']}
+    gen = RollGeneratorNode(context=ros_context, autostart=False,
+                            parameter_overrides=[Parameter(k, value=v)
+                                                 for k, v in start.items()])
+    try:
+        gen.announce()
+        epoch = gen._epoch
+        res = gen.set_parameters([Parameter('spectrum_variance', value=[0.01, 0.01, 0.01])])
+        assert not res[0].successful and 'has 2 components, variance has 3' in res[0].reason
+        assert gen.roll == RollProcess.from_params(SEA2) and gen._epoch == epoch
+        # giving spectrum_nu makes spectrum_lam not given (empty), as nu does lam
+        res = gen.set_parameters_atomically([
+            Parameter('spectrum_variance', value=SEA3['variance']),
+            Parameter('spectrum_mu', value=SEA3['mu']),
+            Parameter('spectrum_nu', value=SEA3['nu']),
+        ])
+        assert res.successful, res.reason
+        assert gen.roll == RollProcess.from_params(SEA3) and gen._epoch == epoch + 1
+        assert list(gen.get_parameter('spectrum_lam').value) == []
+    finally:
+        gen.destroy_node()

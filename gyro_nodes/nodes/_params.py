@@ -132,9 +132,9 @@ def float_spec(
     return Spec(name, float(default), description, low, high, low_open, high_open, **kw)
 
 
-def float_array_spec(name, description):
+def float_array_spec(name, description, **kw):
     """A double-array parameter, empty (not given) by default."""
-    return Spec(name, [], description, extra={'type': 'double_array'})
+    return Spec(name, [], description, extra={'type': 'double_array'}, **kw)
 
 
 def _as_value(spec, value):
@@ -165,7 +165,9 @@ def core_spec(name, param, group=None):
 
 
 def is_given(value):
-    """A double parameter is given unless it is nan."""
+    """A double parameter is given unless it is nan, an array unless it is empty."""
+    if isinstance(value, (list, tuple)):
+        return len(value) > 0
     return not (isinstance(value, float) and math.isnan(value))
 
 
@@ -213,10 +215,19 @@ class ParameterTable:
                 continue
             for n in self._others(overridden[0]):
                 if n not in overridden and is_given(self.values[n]):
-                    changes[n] = math.nan
+                    changes[n] = self._not_given(n)
         if changes:
-            self.node.set_parameters([Parameter(n, value=v) for n, v in changes.items()])
+            self.node.set_parameters([self._parameter(n, v) for n, v in changes.items()])
             self.values.update(changes)
+
+    def _not_given(self, name):
+        """The value that means *not given*: nan for a double, empty for an array."""
+        return [] if self.specs[name].is_double_array else math.nan
+
+    def _parameter(self, name, value):
+        if self.specs[name].is_double_array:
+            return Parameter(name, Parameter.Type.DOUBLE_ARRAY, list(value))
+        return Parameter(name, value=value)
 
     def _differs_from_default(self, name):
         d, v = self.specs[name].default, self.values[name]
@@ -229,10 +240,14 @@ class ParameterTable:
         names = {p.name for p in params}
         extra = []
         for p in params:
-            if p.name in self.specs and is_given(p.value) and p.type_ == Parameter.Type.DOUBLE:
+            if (
+                p.name in self.specs
+                and p.type_ in (Parameter.Type.DOUBLE, Parameter.Type.DOUBLE_ARRAY)
+                and is_given(_as_value(self.specs[p.name], p.value))
+            ):
                 for other in self._others(p.name):
                     if other not in names and is_given(self.values.get(other)):
-                        extra.append(Parameter(other, value=math.nan))
+                        extra.append(self._parameter(other, self._not_given(other)))
                         names.add(other)
         return list(params) + extra
 

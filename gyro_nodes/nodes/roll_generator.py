@@ -101,10 +101,14 @@ SPECS = [
     ),
     float_array_spec('spectrum_mu', 'spectrum form: mu of each component (1/s), > 0'),
     float_array_spec(
-        'spectrum_lam', 'spectrum form: lam of each component (1/s), > 0; give lam or nu'
+        'spectrum_lam',
+        'spectrum form: lam of each component (1/s), > 0; give lam or nu',
+        group='spectrum_freq',
     ),
     float_array_spec(
-        'spectrum_nu', 'spectrum form: nu of each component (1/s), > its mu; give lam or nu'
+        'spectrum_nu',
+        'spectrum form: nu of each component (1/s), > its mu; give lam or nu',
+        group='spectrum_freq',
     ),
     float_spec(
         'noise_variance',
@@ -152,7 +156,7 @@ SPECS = [
         1000,
     ),
 ]
-GROUPS = {'freq': [['lam'], ['nu']]}
+GROUPS = {'freq': [['lam'], ['nu']], 'spectrum_freq': [['spectrum_lam'], ['spectrum_nu']]}
 
 _STREAM_KEYS = (
     'form',
