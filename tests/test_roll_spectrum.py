@@ -597,3 +597,37 @@ def test_roll_generator_spectrum_changes_at_run_time(ros_context):
         assert list(gen.get_parameter('spectrum_lam').value) == []
     finally:
         gen.destroy_node()
+
+
+# -- bags -----------------------------------------------------------------------------------
+def test_spectrum_roll_bag_replays_with_its_theory(tmp_path, capsys):
+    """``roll-bag --roll-file`` writes the arrays into roll/params and the measured angle;
+    ``replay`` reads the spectrum back and gives every channel the theory of the sea."""
+    from gyro_nodes.pipeline import channel_theory
+    from gyro_nodes.replay import replay_bag
+    from msgs_util import BagReader, decode_imu_batch
+    from msgs_util.convert import euler_angle
+
+    path = tmp_path / 'sea.yaml'
+    path.write_text('form: spectrum\nvariance: [0.02, 0.01]\nmu: [0.1, 0.25]\n'
+                    'lam: [0.58, 1.6]\nnoise_variance: 1.0e-6\n')
+    bag = tmp_path / 'sea'
+    assert main(['roll-bag', str(bag), '--roll-file', str(path), '--rate', '10',
+                 '--duration', '60', '--seed', '3']) == 0
+    assert 'spectrum form' in capsys.readouterr().out
+    roll = RollProcess.from_params({**SEA2, 'noise_variance': 1e-6})
+    with BagReader(bag) as r:
+        params = [m.data for m in r.read_raw(['/roll/params'])]
+        batch = decode_imu_batch([m.data for m in r.read_raw(['/roll/imu'])])
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    info = parse_roll_info(deserialize_message(bytes(params[0]), String).data)
+    assert info.roll == roll
+    _, x, meas = RollGenerator(roll, 0.1, np.random.default_rng(3)).next_measured(600)
+    np.testing.assert_allclose(euler_angle(batch.orientation, 'x'), meas, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(batch.angular_velocity[:, 0], x[:, 1])
+    res = replay_bag(str(bag), str(tmp_path / 'out'), models=['gyrostabilizer'])
+    theory = channel_theory(roll, make_instrument('gyrostabilizer'))
+    for ch in ('alpha', 'beta'):
+        assert res.summaries[f'gyrostabilizer/{ch}']['theory_std'] == theory[ch]['std']
