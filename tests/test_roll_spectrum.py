@@ -197,6 +197,8 @@ def test_linear_channel_variances_add_up(model, sea):
 @pytest.mark.parametrize('sea', [SEA2, SEA3], ids=['K2', 'K3'])
 @pytest.mark.parametrize('model', list(MODELS))
 def test_lyapunov_against_the_spectral_quadrature(model, sea):
+    """The quadrature of ``|H|^2 sum_i S_i`` and the Phillips closed forms (summed over the
+    components) against the Lyapunov solution on the 2K + n augmented state."""
     inst = make_instrument(model)
     roll = RollProcess.from_params(sea)
     st = stationary_stats(roll, inst)
@@ -204,6 +206,11 @@ def test_lyapunov_against_the_spectral_quadrature(model, sea):
         want = st[ch].get('variance_gaussian', st[ch]['variance'])
         got = cf.spectral_variance(roll, inst, ch)
         assert _rel(got, want) <= 1e-9, (ch, got, want)
+        closed = cf._closed_form_variance(roll, inst, ch)
+        assert _rel(closed, want) <= 1e-9, (ch, closed, want)
+    if inst.product_forcing() is not None:
+        x_star = cf.compass_mean_deviation(roll, inst)
+        assert _rel(x_star, st['deviation']['mean']) <= 1e-9
 
 
 def _isserlis_product_variance_by_quadrature(roll, inst, channel, dt=0.01, T=400.0):

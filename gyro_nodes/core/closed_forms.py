@@ -81,9 +81,11 @@ def _polynomial(name, coeffs):
 
 
 def _random_angle_roll(roll, what):
+    """Refuse a roll that is not angle-driven irregular roll (angle or spectrum form: the
+    closed forms of a spectrum are the sums over its independent components)."""
     if not roll.is_random:
         raise ParameterError('form', roll.form, f'{what} needs irregular roll (angle form)')
-    if roll.form != 'angle':
+    if roll.form not in ('angle', 'spectrum'):
         raise ParameterError('form', roll.form, f'{what} is driven by the roll angle, which is '
                              'not stationary in the rate form (MODELS.md 1.2)')
 
@@ -439,7 +441,10 @@ def _pendulum_tf(instrument):
 
 
 def _roll_variance(roll, num, den):
-    """Variance of ``(num/den) theta`` under angle-form roll, by a Phillips integral."""
+    """Variance of ``(num/den) theta`` under angle-form roll, by a Phillips integral (a
+    spectrum roll: the sum over its independent components)."""
+    if roll.form == 'spectrum':
+        return math.fsum(_roll_variance(c, num, den) for c in roll.components)
     shaping = np.array([1.0, 2.0 * roll.mu, roll.nu**2])
     full_den = np.polymul(den, shaping)
     try:
@@ -720,6 +725,8 @@ def compass_mean_deviation(roll, instrument):
     """
     _random_angle_roll(roll, 'the intercardinal deviation')
     _require_model(instrument, 'gyrocompass')
+    if roll.form == 'spectrum':     # E[theta'' gamma] has no cross terms between components
+        return math.fsum(compass_mean_deviation(c, instrument) for c in roll.components)
     p = instrument.params
     a = compass_a(roll.mu, roll.nu, roll.variance, p['k'], p['lat_deg'], p['r'], p['g'],
                   p['U'])
