@@ -14,6 +14,14 @@
 # topic. Roitenberg's angle form is the right one for the stabilizer, the pendulum and the
 # compass (MODELS.md 1.2); under it the gyrotachometer's error is larger than under Rivkin's
 # rate form, and it needs a higher sample rate to be simulated faithfully.
+#
+# A real sea of several bands is `form: spectrum` with one value per component in double
+# arrays (floats), e.g. two bands of 10.8 s and 3.9 s:
+#     form: spectrum
+#     spectrum_variance: [0.02, 0.01]
+#     spectrum_mu: [0.1, 0.25]
+#     spectrum_lam: [0.58, 1.6]      # or spectrum_nu
+#     noise_variance: 0.0            # the IMU's noise on the published angle, rad^2
 /**:
   ros__parameters:
     form: angle
