@@ -638,3 +638,29 @@ def test_spectrum_roll_bag_replays_with_its_theory(tmp_path, capsys):
     theory = channel_theory(roll, make_instrument('gyrostabilizer'))
     for ch in ('alpha', 'beta'):
         assert res.summaries[f'gyrostabilizer/{ch}']['theory_std'] == theory[ch]['std']
+
+
+def test_replay_takes_a_spectrum_from_a_parameter_file(tmp_path):
+    """A bag with roll/imu only (a real IMU's): the roll_generator section of a ROS
+    parameter file, with the node's spectrum_* arrays, gives the replay its theory."""
+    from gyro_nodes.pipeline import channel_theory
+    from gyro_nodes.replay import replay_bag
+    from msgs_util import BagWriter, roll_to_imu_batch
+
+    roll = RollProcess.from_params(form='spectrum', variance=[0.02, 0.01], mu=[0.1, 0.25],
+                                   nu=[0.6, 1.7])
+    _, x = RollGenerator(roll, 0.1, np.random.default_rng(8)).next(600)
+    t = 1_700_000_000_000_000_000 + np.arange(600, dtype=np.int64) * 100_000_000
+    bag = tmp_path / 'imu'
+    with BagWriter(bag) as w:
+        w.add_topic('/roll/imu', 'sensor_msgs/msg/Imu')
+        w.write_many([('/roll/imu', t, roll_to_imu_batch(t, x[:, 0], x[:, 1], 'base_link'))])
+    pf = tmp_path / 'ship.yaml'
+    pf.write_text('roll_generator:\n  ros__parameters:\n    form: spectrum\n'
+                  '    spectrum_variance: [0.02, 0.01]\n    spectrum_mu: [0.1, 0.25]\n'
+                  '    spectrum_nu: [0.6, 1.7]\n    rate_hz: 10.0\n')
+    res = replay_bag(str(bag), str(tmp_path / 'out'), models=['gyropendulum'],
+                     param_file=str(pf))
+    theory = channel_theory(roll, make_instrument('gyropendulum'))
+    for ch in ('alpha', 'beta'):
+        assert res.summaries[f'gyropendulum/{ch}']['theory_std'] == theory[ch]['std']
