@@ -664,3 +664,16 @@ def test_replay_takes_a_spectrum_from_a_parameter_file(tmp_path):
     theory = channel_theory(roll, make_instrument('gyropendulum'))
     for ch in ('alpha', 'beta'):
         assert res.summaries[f'gyropendulum/{ch}']['theory_std'] == theory[ch]['std']
+
+
+def test_a_sea_too_large_for_the_compiled_pass_is_refused():
+    sea = RollProcess.from_params(form='spectrum', variance=[0.001] * 15, mu=[0.1] * 15,
+                                  lam=list(np.linspace(0.4, 2.0, 15)))
+    inst = make_instrument('gyrostabilizer')
+    assert stationary_stats(sea, inst)['alpha']['variance'] > 0      # the theory takes it
+    with pytest.raises(ParameterError, match=r'15 components takes 30 states \(and the'):
+        next(simulate(sea, inst, 10.0, 10.0, np.random.default_rng(1)))
+    big = RollProcess.from_params(form='spectrum', variance=[0.001] * 17, mu=[0.1] * 17,
+                                  lam=list(np.linspace(0.4, 2.0, 17)))
+    with pytest.raises(ParameterError, match='17 components'):
+        RollGenerator(big, 0.1)

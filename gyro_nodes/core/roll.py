@@ -30,7 +30,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ParameterError
-from .kernel import CompiledPass, standard_normals
+from .kernel import MAX_DIM, CompiledPass, standard_normals
 
 __all__ = ['ROLL_DEFAULTS', 'ROLL_FORMS', 'RollProcess', 'RollGenerator', 'sample_roll',
            'noise_gram']
@@ -365,6 +365,15 @@ class RollProcess:
                 'phase': self.phase, 'period_s': 2.0 * math.pi / self.omega}
 
 
+def check_simulable(roll, n_other=0):
+    """Refuse a spectrum roll whose 2K states (with ``n_other`` instrument states) exceed
+    what the compiled pass takes (:data:`~gyro_nodes.core.kernel.MAX_DIM`)."""
+    if roll.is_random and roll.state_dim + n_other > MAX_DIM:
+        raise ParameterError('variance', roll.K, f'a spectrum of {roll.K} components takes '
+                             f'{roll.state_dim} states (and the instrument {n_other}): more '
+                             f'than the {MAX_DIM} the simulation takes')
+
+
 def _block_diag(blocks):
     n = sum(b.shape[0] for b in blocks)
     out = np.zeros((n, n))
@@ -454,6 +463,7 @@ class RollGenerator:
         self.t0 = float(t0)
         self._noise_rng = None
         if roll.is_random:
+            check_simulable(roll)
             self.Phi, Qd = roll.discretization(self.dt)
             self._Lq = scaled_sqrt(Qd)
             self._L0 = scaled_sqrt(roll.stationary_covariance())

@@ -35,7 +35,13 @@ from scipy.linalg import expm, solve_discrete_lyapunov
 
 from .errors import InfiniteVarianceError, ParameterError
 from .kernel import CompiledPass, ProductStage, ProductState, standard_normals
-from .roll import RollGenerator, exact_noise_discretization, scaled_eigh, scaled_sqrt
+from .roll import (
+    RollGenerator,
+    check_simulable,
+    exact_noise_discretization,
+    scaled_eigh,
+    scaled_sqrt,
+)
 from .theory import AugmentedSystem, stationary_stats, steady_state_map
 
 __all__ = ['SimBlock', 'ExactSimulation', 'SampledSimulation', 'simulate', 'hermite_map',
@@ -246,6 +252,7 @@ class ExactSimulation:
     def __init__(self, roll, instrument, dt, rng=None, t0=0.0):
         _refuse_undamped(instrument)
         self.aug = aug = AugmentedSystem(roll, instrument)
+        check_simulable(roll, aug.proper.order)
         if aug.infinite:
             ch, why = next(iter(aug.infinite.items()))
             raise InfiniteVarianceError(ch, why)
