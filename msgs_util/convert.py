@@ -13,8 +13,9 @@ roll) Euler angles of the quaternion: axis ``'x'`` gives the roll angle, ``'y'``
 pitch, ``'z'`` the yaw. For a pure rotation about the axis this is the rotation angle, in
 ``(-pi, pi]`` for x and z and in ``[-pi/2, pi/2]`` for y.
 
-The vectorized decoder :func:`decode_imu_batch` reads many serialized Imu messages at once
-with numpy, from the fixed CDR layout of the type.
+The batch encoders and the decoder :func:`decode_imu_batch` read and write many serialized
+messages at once with numpy; their byte layouts are those of :mod:`msgs_util.cdr`, the one
+CDR layer that the nodes use too.
 """
 
 import math
@@ -22,6 +23,8 @@ import operator
 from typing import NamedTuple
 
 import numpy as np
+
+from .cdr import IMU_DOUBLES, IMU_FIELDS, ImuBatch, ImuCodec, JointStateCodec, decode_imu_batch
 
 __all__ = [
     'ImuBatch',
@@ -280,119 +283,6 @@ def arrays_to_joint_state(t_ns, names, positions, velocities=None, efforts=None,
     return msg
 
 
-class ImuBatch(NamedTuple):
-    """Many Imu messages as arrays, time-major (``n`` messages first).
-
-    Quaternions are ``(x, y, z, w)``; covariances are row-major 3x3 flattened to 9.
-    """
-
-    stamp_ns: np.ndarray  # (n,) int64
-    frame_id: list  # n str, or None when not decoded
-    orientation: np.ndarray  # (n, 4)
-    orientation_covariance: np.ndarray  # (n, 9)
-    angular_velocity: np.ndarray  # (n, 3)
-    angular_velocity_covariance: np.ndarray  # (n, 9)
-    linear_acceleration: np.ndarray  # (n, 3)
-    linear_acceleration_covariance: np.ndarray  # (n, 9)
-
-
-# The 37 float64 after the header, from the first (8-aligned) one: their column ranges.
-_IMU_FIELDS = (
-    ('orientation', 0, 4),
-    ('orientation_covariance', 4, 13),
-    ('angular_velocity', 13, 16),
-    ('angular_velocity_covariance', 16, 25),
-    ('linear_acceleration', 25, 28),
-    ('linear_acceleration_covariance', 28, 37),
-)
-_IMU_DOUBLES = 37
-
-
-def decode_imu_batch(payloads, frame_ids=True):
-    """Decode many CDR-serialized ``sensor_msgs/Imu`` at once.
-
-    Parameters
-    ----------
-    payloads : sequence of bytes
-        Serialized messages, as in a bag (``BagReader.read_raw``) or from
-        ``rclpy.serialization.serialize_message``: little-endian plain CDR (XCDR1,
-        encapsulation ``00 01``).
-    frame_ids : bool, optional
-        Also decode the frame ids (a Python loop; leave off for speed).
-
-    Returns
-    -------
-    ImuBatch
-
-    Raises
-    ------
-    ValueError
-        If a payload is not little-endian CDR or is too short for its frame id.
-
-    Notes
-    -----
-    The layout, with offsets counted from the end of the 4-byte encapsulation header (to
-    which CDR alignment is relative): ``int32 sec`` at 0, ``uint32 nanosec`` at 4, the
-    frame id as ``uint32 L`` (length with its NUL) at 8 and ``L`` bytes at 12, then, from
-    ``align8(12 + L)``, the 37 float64 of orientation (4), its covariance (9), angular
-    velocity (3), its covariance (9), linear acceleration (3) and its covariance (9).
-    When every payload has the same length (the same frame id length), the whole batch is
-    one 2-D view of the joined bytes; otherwise each message's 296 bytes are gathered as
-    rows of a sliding-window view of them.
-    """
-    n = len(payloads)
-    if n == 0:
-        empty = [np.empty((0, k - j)) for _, j, k in _IMU_FIELDS]
-        return ImuBatch(np.empty(0, np.int64), [] if frame_ids else None, *empty)
-    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
-    buf = np.frombuffer(b''.join(payloads), dtype=np.uint8)
-    if (lengths < 16).any():
-        raise ValueError(f'an Imu payload should have at least 16 bytes, got {lengths.min()}')
-    uniform = bool((lengths == lengths[0]).all())
-    if uniform:
-        rows = buf.reshape(n, int(lengths[0]))
-        head = np.ascontiguousarray(rows[:, :16])
-    else:
-        starts = np.zeros(n, dtype=np.int64)
-        np.cumsum(lengths[:-1], out=starts[1:])
-        # Rows of a sliding-window view: a gather of n rows, with no (n, k) index array.
-        head = np.lib.stride_tricks.sliding_window_view(buf, 16)[starts]
-    if (head[:, 0] != 0).any() or (head[:, 1] != 1).any():
-        bad = int(np.flatnonzero((head[:, 0] != 0) | (head[:, 1] != 1))[0])
-        raise ValueError(
-            f'payload {bad} is not little-endian CDR (encapsulation '
-            f'{bytes(head[bad, :2]).hex()}, expected 0001)'
-        )
-    words = head[:, 4:16].view('<u4')  # sec (as unsigned), nanosec, frame id length
-    sec = words[:, 0].view('<i4').astype(np.int64)
-    stamp_ns = sec * _NS + words[:, 1].astype(np.int64)
-    name_length = words[:, 2].astype(np.int64)
-    first = 4 + ((12 + name_length + 7) & ~7)  # offset of the first float64 in the payload
-    if (first + 8 * _IMU_DOUBLES > lengths).any():
-        bad = int(np.flatnonzero(first + 8 * _IMU_DOUBLES > lengths)[0])
-        raise ValueError(
-            f'payload {bad} has {lengths[bad]} bytes, too few for an Imu with a frame id '
-            f'of {name_length[bad]} bytes'
-        )
-    if uniform and (first == first[0]).all():
-        start = int(first[0])
-        block = np.ascontiguousarray(rows[:, start : start + 8 * _IMU_DOUBLES])
-    else:
-        if uniform:
-            starts = np.arange(n, dtype=np.int64) * int(lengths[0])
-        window = np.lib.stride_tricks.sliding_window_view(buf, 8 * _IMU_DOUBLES)
-        block = window[starts + first]
-    values = block.view('<f8')
-    fields = [np.ascontiguousarray(values[:, j:k]) for _, j, k in _IMU_FIELDS]
-    names = None
-    if frame_ids:
-        names = [
-            bytes(p[16 : 16 + int(size) - 1]).decode('utf-8')
-            for p, size in zip(payloads, name_length)
-        ]
-    return ImuBatch(stamp_ns, names, *fields)
-
-
 def imu_batch_to_roll(batch, axis='x'):
     """Return ``(t_ns, angle_rad, rate_rad_s)`` arrays from an :class:`ImuBatch`.
 
@@ -406,43 +296,7 @@ def imu_batch_to_roll(batch, axis='x'):
 
 
 # --- vectorized encoders: many messages of one layout as the rows of a uint8 array ---------
-
-_ENCAPSULATION = b'\x00\x01\x00\x00'  # little-endian plain CDR (XCDR1), no options
-
-
-def _cdr_string(text, offset):
-    """CDR bytes of a string at ``offset`` (counted from the end of the encapsulation)."""
-    raw = text.encode('utf-8') + b'\x00'
-    pad = (-offset) % 4
-    out = b'\x00' * pad + len(raw).to_bytes(4, 'little') + raw
-    return out, offset + len(out)
-
-
-def _stamps(t_ns, n):
-    t = np.asarray(t_ns)
-    if t.shape != (n,):
-        raise ValueError(f't_ns should be ({n},), one stamp per message, got {t.shape}')
-    if t.dtype.kind not in 'iu':
-        raise TypeError(f't_ns should be integer nanoseconds, got dtype {t.dtype}')
-    sec, nsec = np.divmod(t.astype(np.int64), _NS)
-    if n and (sec.min() < _INT32[0] or sec.max() > _INT32[1]):
-        raise ValueError('t_ns should give seconds within int32')
-    return sec.astype('<i4'), nsec.astype('<u4')
-
-
-def _fill(template, n, t_ns, blocks):
-    """Rows of ``template`` with the stamp and the float64 ``blocks`` ``{offset: (n, k)}``."""
-    rows = np.empty((n, len(template)), dtype=np.uint8)
-    rows[:] = np.frombuffer(template, dtype=np.uint8)
-    sec, nsec = _stamps(t_ns, n)
-    rows[:, 4:8] = sec.view(np.uint8).reshape(n, 4)
-    rows[:, 8:12] = nsec.view(np.uint8).reshape(n, 4)
-    for offset, values in blocks.items():
-        k = values.shape[1]
-        rows[:, offset : offset + 8 * k] = (
-            np.ascontiguousarray(values, dtype='<f8').view(np.uint8).reshape(n, 8 * k)
-        )
-    return rows
+# (the layouts are those of msgs_util.cdr, which the nodes use for one message at a time)
 
 
 def encode_joint_state_batch(t_ns, names, positions, frame_id=''):
@@ -463,36 +317,15 @@ def encode_joint_state_batch(t_ns, names, positions, frame_id=''):
     ndarray (n, L) of uint8
         One serialized message per row (little-endian plain CDR, zero padding, exact
         length: ``velocity`` and ``effort`` empty), as :meth:`msgs_util.BagWriter.write_many`
-        takes them; ``bytes(row)`` is one message.
+        takes them; ``bytes(row)`` is one message. The bytes of
+        :meth:`msgs_util.cdr.JointStateCodec.encode`, which the instrument nodes publish.
 
     Raises
     ------
     ValueError
         If ``positions`` is not ``(n, len(names))``.
     """
-    names = [str(s) for s in names]
-    pos = np.asarray(positions, dtype=float)
-    p = len(names)
-    if pos.ndim != 2 or pos.shape[1] != p:
-        raise ValueError(f'positions should be (n, {p}), one column per name, got {pos.shape}')
-    body = bytearray(8)  # the stamp, filled per row; offsets from the encapsulation's end
-    body += _cdr_string(frame_id, len(body))[0]
-    body += _sequence_count(p, len(body))
-    for name in names:
-        body += _cdr_string(name, len(body))[0]
-    body += _sequence_count(p, len(body))
-    if p:
-        body += b'\x00' * ((-len(body)) % 8)
-    position_offset = 4 + len(body)
-    body += b'\x00' * (8 * p)
-    for _ in ('velocity', 'effort'):
-        body += _sequence_count(0, len(body))
-    template = _ENCAPSULATION + bytes(body)
-    return _fill(template, pos.shape[0], t_ns, {position_offset: pos} if p else {})
-
-
-def _sequence_count(count, offset):
-    return b'\x00' * ((-offset) % 4) + count.to_bytes(4, 'little')
+    return JointStateCodec(names).encode_batch(t_ns, positions, frame_id)
 
 
 def encode_imu_batch(
@@ -524,11 +357,7 @@ def encode_imu_batch(
     """
     t = np.asarray(t_ns)
     n = t.shape[0] if t.ndim == 1 else -1
-    frame, offset = _cdr_string(frame_id, 8)
-    first = offset + (-offset) % 8
-    template = _ENCAPSULATION + b'\x00' * 8 + frame + b'\x00' * (first - offset)
-    template += b'\x00' * (8 * _IMU_DOUBLES)
-    values = np.zeros((max(n, 0), _IMU_DOUBLES))
+    values = np.zeros((max(n, 0), IMU_DOUBLES))
     given = {
         'orientation': orientation,
         'orientation_covariance': orientation_covariance,
@@ -537,7 +366,7 @@ def encode_imu_batch(
         'linear_acceleration': linear_acceleration,
         'linear_acceleration_covariance': linear_acceleration_covariance,
     }
-    for name, j, k in _IMU_FIELDS:
+    for name, j, k in IMU_FIELDS:
         value = given[name]
         if value is None:
             continue
@@ -545,7 +374,7 @@ def encode_imu_batch(
         if value.shape not in ((k - j,), (n, k - j)):
             raise ValueError(f'{name} should be ({n}, {k - j}) or ({k - j},), got {value.shape}')
         values[:, j:k] = value
-    return _fill(template, values.shape[0], t_ns, {4 + first: values})
+    return ImuCodec(frame_id).encode_batch(t_ns, values)
 
 
 def roll_to_imu_batch(t_ns, angle_rad, rate_rad_s, frame_id='', axis='x'):

@@ -4,12 +4,16 @@ What a node publishes and what an offline replay writes into a bag are built her
 same plain records, so that the two are the same messages. A status is a
 :class:`Status` (name, level, message, hardware id, ``{key: value}``); values are turned
 into the ``KeyValue`` strings by :func:`value_text`. This module knows nothing about the
-nodes; it imports the message packages only when a message is built.
+nodes; it imports the message packages only when a message is built. The serializers build
+the bytes directly with the string writer of :mod:`msgs_util.cdr` (the one CDR layer), so
+that the nodes and the replay publish and store the wire bytes without rclpy messages.
 """
 
 import math
 import struct
 from typing import NamedTuple
+
+from .cdr import ENCAPSULATION, cdr_strings
 
 __all__ = [
     'LEVELS',
@@ -92,43 +96,6 @@ def float64_multi_array(data, labels):
 # --- serialized directly: the same bytes, without building rclpy messages ------------------
 
 
-class _Cdr:
-    """Little-endian plain CDR (XCDR1) writer; alignment relative to the encapsulation."""
-
-    __slots__ = ('buf',)
-
-    def __init__(self):
-        self.buf = bytearray(b'\x00\x01\x00\x00')
-
-    def align(self, n):
-        self.buf += b'\x00' * ((-(len(self.buf) - 4)) % n)
-
-    def u32(self, v):
-        self.align(4)
-        self.buf += struct.pack('<I', v)
-
-    def string(self, text):
-        raw = text.encode('utf-8')
-        self.align(4)
-        self.buf += struct.pack('<I', len(raw) + 1)
-        self.buf += raw
-        self.buf += b'\x00'
-
-    def stamp(self, stamp_ns):
-        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        self.buf += struct.pack('<iI', sec, nsec)
-
-
-def _cdr_strings(parts, offset, texts):
-    """Append the CDR of the strings ``texts`` at ``offset``; return the new offset."""
-    for text in texts:
-        raw = text.encode('utf-8')
-        pad = -offset & 3
-        parts.append(_PADS[pad] + _U32.pack(len(raw) + 1) + raw + b'\x00')
-        offset += pad + 5 + len(raw)
-    return offset
-
-
 _U32 = struct.Struct('<I')
 _PADS = (b'', b'\x00', b'\x00\x00', b'\x00\x00\x00')
 
@@ -140,15 +107,15 @@ def serialize_diagnostic_array(stamp_ns, statuses, frame_id=''):
     and what a bag stores; decoded by rclpy and ``rosbags`` as the message itself.
     """
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    parts = [b'\x00\x01\x00\x00', struct.pack('<iI', sec, nsec)]
-    offset = _cdr_strings(parts, 8, (frame_id,))
+    parts = [ENCAPSULATION, struct.pack('<iI', sec, nsec)]
+    offset = cdr_strings(parts, 8, (frame_id,))
     statuses = list(statuses)
     pad = -offset & 3
     parts.append(_PADS[pad] + _U32.pack(len(statuses)))
     offset += pad + 4
     for s in statuses:
         parts.append(bytes([int(s.level) & 0xFF]))
-        offset = _cdr_strings(parts, offset + 1, (s.name, s.message, s.hardware_id))
+        offset = cdr_strings(parts, offset + 1, (s.name, s.message, s.hardware_id))
         pad = -offset & 3
         parts.append(_PADS[pad] + _U32.pack(len(s.values)))
         offset += pad + 4
@@ -156,21 +123,20 @@ def serialize_diagnostic_array(stamp_ns, statuses, frame_id=''):
         for k, v in s.values.items():
             texts.append(str(k))
             texts.append(value_text(v))
-        offset = _cdr_strings(parts, offset, texts)
+        offset = cdr_strings(parts, offset, texts)
     return b''.join(parts)
 
 
 def serialize_float64_multi_array(data, labels):
     """The CDR bytes of :func:`float64_multi_array` ``(data, labels)``, built directly."""
     values = [float(x) for x in data]
-    w = _Cdr()
-    w.u32(1)  # layout.dim: one dimension
-    w.string(','.join(labels))
-    w.u32(len(values))  # size
-    w.u32(len(values))  # stride
-    w.u32(0)  # layout.data_offset
-    w.u32(len(values))
-    if values:
-        w.align(8)
-        w.buf += struct.pack(f'<{len(values)}d', *values)
-    return bytes(w.buf)
+    n = len(values)
+    parts = [ENCAPSULATION, _U32.pack(1)]  # layout.dim: one dimension
+    offset = cdr_strings(parts, 4, (','.join(labels),))
+    pad = -offset & 3
+    # size, stride, layout.data_offset, then the count of data
+    parts.append(_PADS[pad] + struct.pack('<4I', n, n, 0, n))
+    offset += pad + 16
+    if n:  # the elements of a non-empty float64[] are aligned to 8 (an empty one: nothing)
+        parts.append(b'\x00' * (-offset & 7) + struct.pack(f'<{n}d', *values))
+    return b''.join(parts)

@@ -12,7 +12,6 @@ REPO = Path(__file__).resolve().parents[1]
 
 FORMATTED = [
     'msgs_util',
-    'gyro_nodes/nodes/_cdr.py',
     'gyro_nodes/nodes/_common.py',
     'gyro_nodes/nodes/_params.py',
     'gyro_nodes/nodes/demo.py',

@@ -81,13 +81,13 @@ from gyro_nodes.pipeline import (
     parse_limits,
     summary_status,
 )
+from msgs_util.cdr import decode_joint_state
 from msgs_util.diagnostics import (
     Status,
     serialize_diagnostic_array,
     serialize_float64_multi_array,
 )
 
-from ._cdr import decode_joint_state
 from ._common import QOS_DATA, QOS_LATCHED, parse_roll_info, run
 from ._params import ParameterTable, Spec, float_spec
 

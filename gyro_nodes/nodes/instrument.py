@@ -43,10 +43,10 @@ from std_msgs.msg import String
 from gyro_nodes.core.errors import InfiniteVarianceError, ParameterError
 from gyro_nodes.core.instruments import MODELS, make_instrument
 from gyro_nodes.pipeline import InstrumentPipeline
+from msgs_util.cdr import IMU_ANGULAR_VELOCITY_X as _RATE
+from msgs_util.cdr import IMU_ORIENTATION_COV0 as _OCOV0
+from msgs_util.cdr import ImuCodec, JointStateCodec, decode_imu
 
-from ._cdr import IMU_ANGULAR_VELOCITY_X as _RATE
-from ._cdr import IMU_ORIENTATION_COV0 as _OCOV0
-from ._cdr import ImuCodec, JointStateCodec, decode_imu
 from ._common import QOS_DATA, QOS_LATCHED, ROLL_IMU, ROLL_PARAMS, parse_roll_info, run
 from ._params import ParameterTable, core_spec, float_spec
 

@@ -39,9 +39,9 @@ from std_msgs.msg import String
 
 from gyro_nodes.core.errors import ParameterError
 from gyro_nodes.core.roll import ROLL_DEFAULTS, RollGenerator, RollProcess
+from msgs_util.cdr import ImuCodec
 from msgs_util.convert import ns_to_stamp
 
-from ._cdr import ImuCodec
 from ._common import QOS_CLOCK, QOS_DATA, QOS_LATCHED, ROLL_IMU, ROLL_PARAMS, roll_info_json, run
 from ._params import ParameterTable, Spec, float_spec
 
