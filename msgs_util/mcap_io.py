@@ -761,7 +761,9 @@ class BagWriter:
             pairs[:, 0] = t
             pairs[:, 1] = starts
             body = pairs.tobytes()
-            record = _INDEX_HEAD.pack(0x04, 6 + len(body), channel_id, len(body)) + body
+            # opcode 0x07, MessageIndex (readers that follow the chunk index, as Foxglove's
+            # does, parse these records; a wrong opcode makes the bag unreadable to them)
+            record = _INDEX_HEAD.pack(0x07, 6 + len(body), channel_id, len(body)) + body
             index_offsets[channel_id] = position
             position += len(record)
             index_records.append(record)
