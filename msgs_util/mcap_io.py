@@ -138,6 +138,10 @@ class RawMessage(NamedTuple):
 # --- metadata.yaml ---------------------------------------------------------------------
 
 
+# libyaml's parser where PyYAML has it (the same mappings, some 10 times faster)
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 class _MetadataDumper(yaml.SafeDumper):
     """Dump like yaml-cpp does for rosbag2: indented sequences, ``~`` for null."""
 
@@ -219,7 +223,7 @@ def read_metadata_yaml(path):
     if not path.is_file():
         return None
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        data = yaml.load(path.read_text(encoding='utf-8'), Loader=_SAFE_LOADER)
         return data['rosbag2_bagfile_information']
     except (yaml.YAMLError, UnicodeDecodeError, TypeError, KeyError) as error:
         raise BagCorruptError(

@@ -16,6 +16,9 @@ and ``avoid_ros_namespace_conventions``; policies are the rmw short names (``kee
 
 import yaml
 
+# libyaml's parser where PyYAML has it: the same documents, some 10 times faster
+_SafeLoader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
 __all__ = [
     'DURATION_INFINITE',
     'DURATION_UNSPECIFIED',
@@ -209,7 +212,7 @@ def load_qos_profiles(value):
     if value is None or value == '':
         return []
     if isinstance(value, str):
-        value = yaml.safe_load(value)
+        value = yaml.load(value, Loader=_SafeLoader)
     if value is None:
         return []
     if not isinstance(value, list):

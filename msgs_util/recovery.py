@@ -7,6 +7,12 @@ start (:func:`msgs_util._records.scan_file`), every chunk whose records are whol
 decompresses and whose CRC holds is kept, the others are skipped and reported, and the
 messages kept are written into a new, finished, indexed bag with the same schemas,
 channels (topic, QoS, type hash) and bag metadata (custom data, ROS distribution).
+
+Schema and Channel records outside chunks have no CRC, so a schema may come back damaged.
+Every schema written is checked first (:func:`msgs_util.schema.check_definition`: rosidl's
+parser, and the REP-2011 hash of the parsed definition against the recorded type hash); a
+damaged one is replaced by the installed definition of the same type, or its channel is
+dropped; either is reported. So every recovered bag opens in a reader that checks.
 """
 
 import mmap
@@ -21,7 +27,13 @@ from . import _records
 from .errors import BagCorruptError
 from .mcap_io import BagWriter, read_metadata_yaml
 from .qos import load_qos_profiles
-from .schema import SchemaDefinition, SchemaNotFoundError, message_definition
+from .schema import (
+    SchemaDefinition,
+    SchemaError,
+    SchemaNotFoundError,
+    check_definition,
+    message_definition,
+)
 
 __all__ = ['LostChunk', 'RecoveryReport', 'recover_bag']
 
@@ -169,6 +181,7 @@ class _Recovery:
         self.out_ids = {}  # (file index, channel id) -> output channel id, or None if hopeless
         self.per_topic = {}
         self.unknown_channels = {}  # (file index, channel id) -> messages dropped
+        self.dropped = {}  # (file index, channel id) -> (topic, why) of a channel dropped
         self.problems = []
         self.file_index = 0
 
@@ -180,29 +193,22 @@ class _Recovery:
         if channel is None:
             return None  # may still appear later in the file: do not cache
         meta = self.topics_meta.get(channel.topic, {})
-        schema = scan.schemas.get(channel.schema_id)
-        if schema is not None:
-            definition = SchemaDefinition(
-                schema.name, schema.encoding, schema.data.decode('utf-8', 'replace')
-            )
-            type_name = schema.name
-        else:
-            type_name = meta.get('type')
-            try:
-                definition = message_definition(type_name) if type_name else None
-            except (SchemaNotFoundError, ValueError):
-                definition = None
-            if definition is None:
-                self.problems.append(
-                    f'topic {channel.topic}: its schema is lost and its type is unknown or not '
-                    'installed; its messages are dropped'
-                )
-                self.out_ids[key] = None
-                return None
+        chosen = self._schema(channel, scan.schemas.get(channel.schema_id), meta)
+        if chosen is None:
+            self.out_ids[key] = None
+            return None
+        definition, type_hash = chosen
+        type_name = definition.name
+        encoding = channel.message_encoding
+        if encoding != 'cdr' and meta.get('serialization_format') == 'cdr':
             self.problems.append(
-                f'topic {channel.topic}: its schema is lost; regenerated from the installed '
-                f'{type_name}'
+                f'topic {channel.topic}: message encoding {encoding!r} is damaged; cdr, as '
+                'metadata.yaml says, is written'
             )
+            encoding = 'cdr'
+        if encoding != 'cdr':
+            self._drop(key, channel.topic, f'its message encoding {encoding!r} is not cdr')
+            return None
         qos = channel.metadata.get('offered_qos_profiles')
         try:
             load_qos_profiles(qos)
@@ -215,19 +221,83 @@ class _Recovery:
             for k, v in channel.metadata.items()
             if k not in ('offered_qos_profiles', 'topic_type_hash')
         }
-        type_hash = channel.metadata.get('topic_type_hash', meta.get('type_description_hash'))
         out_id = self.writer.add_topic(
             channel.topic,
             type_name,
             qos,
             schema=definition,
             type_hash=type_hash,
-            serialization_format=channel.message_encoding,
+            serialization_format=encoding,
             metadata=extra,
         )
         self.out_ids[key] = out_id
         self.per_topic.setdefault(channel.topic, 0)
         return out_id
+
+    def _drop(self, key, topic, reason):
+        self.out_ids[key] = None
+        self.dropped[key] = (topic, reason)
+        self.problems.append(f'topic {topic}: {reason}; its messages are dropped')
+
+    def _schema(self, channel, schema, meta):
+        """``(definition, type hash)`` to write for a channel, or None (dropped, reported).
+
+        The recorded schema is kept when it parses and has the recorded type hash (the
+        channel's ``topic_type_hash``, or metadata.yaml's, either may be the damaged one);
+        else the installed definition of its type name (or of metadata.yaml's type for the
+        topic) replaces it, if that has the recorded hash; else the channel is dropped.
+        With no recorded hash a definition that parses is taken.
+        """
+        key = (self.file_index, channel.id)
+        hashes = [
+            h
+            for h in (channel.metadata.get('topic_type_hash'), meta.get('type_description_hash'))
+            if h
+        ]
+        candidates, names = [], []
+        if schema is not None:
+            recorded = SchemaDefinition(
+                schema.name, schema.encoding, schema.data.decode('utf-8', 'replace')
+            )
+            candidates.append(('recorded', recorded))
+            names.append(schema.name)
+        if meta.get('type'):
+            names.append(meta['type'])
+        for name in dict.fromkeys(names):
+            try:
+                candidates.append(('installed', message_definition(name)))
+            except (SchemaNotFoundError, ValueError):
+                continue
+        reasons = []
+        for source, definition in candidates:
+            try:
+                computed = check_definition(definition)
+            except SchemaError as e:
+                reasons.append(f'{source} {definition.name}: {e}')
+                continue
+            if hashes and computed not in hashes:
+                reasons.append(
+                    f'{source} {definition.name}: its hash {computed} is not the recorded '
+                    f'{" or ".join(hashes)}'
+                )
+                continue
+            if reasons or schema is None:
+                what = 'lost' if schema is None else f'damaged ({reasons[0]})'
+                self.problems.append(
+                    f'topic {channel.topic}: its schema is {what}; the {source} definition '
+                    f'of {definition.name} is written'
+                )
+            return definition, computed
+        if schema is None and not candidates:
+            reason = 'its schema is lost and its type is unknown or not installed'
+        else:
+            reason = (
+                'no definition of its type parses with its recorded hash ('
+                + ('; '.join(reasons) or 'none is installed')
+                + ')'
+            )
+        self._drop(key, channel.topic, reason)
+        return None
 
     def write(self, scan, messages):
         for channel_id, sequence, log_time, publish_time, data in messages:
@@ -363,8 +433,12 @@ def _report(source, output, scans, recovery, metadata):
                 )
         problems.extend(f'{file.name}: {p}' for p in scan.problems)
     problems.extend(recovery.problems)
-    for (_, channel_id), count in sorted(recovery.unknown_channels.items()):
-        problems.append(f'{count} messages of channel {channel_id} dropped: no channel record')
+    for (file_index, channel_id), count in sorted(recovery.unknown_channels.items()):
+        dropped = recovery.dropped.get((file_index, channel_id))
+        if dropped is not None:
+            problems.append(f'{count} messages of {dropped[0]} dropped: {dropped[1]}')
+        else:
+            problems.append(f'{count} messages of channel {channel_id} dropped: no channel record')
     per_topic = dict(recovery.per_topic)
     return RecoveryReport(
         source=str(source),

@@ -30,7 +30,9 @@ __all__ = [
     'DELIMITER',
     'PRIMITIVE_TYPES',
     'SchemaDefinition',
+    'SchemaError',
     'SchemaNotFoundError',
+    'check_definition',
     'interface_file',
     'message_class',
     'message_definition',
@@ -79,6 +81,10 @@ _MAX_DEPTH = 50  # ROSBAG2_CPP_LOCAL_MESSAGE_DEFINITION_SOURCE_MAX_RECURSION_DEP
 
 class SchemaNotFoundError(LookupError):
     """A type, its package or one of its interface files is not installed."""
+
+
+class SchemaError(ValueError):
+    """A message definition that does not parse, or is not the type its hash names."""
 
 
 class SchemaDefinition(NamedTuple):
@@ -359,3 +365,121 @@ def _class_type_name(cls):
     if len(parts) < 2 or not hasattr(cls, '_TYPE_SUPPORT') and not hasattr(cls, 'SLOT_TYPES'):
         raise TypeError(f'{cls.__qualname__} is not a generated ROS 2 message class')
     return f'{parts[0]}/{parts[1]}/{cls.__name__}'
+
+
+def _sections(definition):
+    """``[(type name, text)]`` of a complete ``ros2msg`` definition, the top level first."""
+    parts = definition.text.split(f'\n{DELIMITER}\n')
+    sections = [(definition.name, parts[0])]
+    for part in parts[1:]:
+        head, _, body = part.partition('\n')
+        if not head.startswith('MSG: '):
+            raise SchemaError(f'a section starts with {head[:40]!r}, not MSG: pkg/Type')
+        try:
+            sections.append((normalize_type_name(head[5:].strip()), body))
+        except ValueError as e:
+            raise SchemaError(str(e)) from None
+    return sections
+
+
+def _parse_msg_sections(definition):
+    """Parse every section with rosidl's own ``.msg`` parser; check each nested type is there."""
+    import contextlib
+    import io
+
+    from rosidl_adapter.parser import parse_message_string
+
+    defined, needed = set(), {}
+    for name, text in _sections(definition):
+        package, _, type_ = split_type_name(name)
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):  # the parser prints as it raises
+                spec = parse_message_string(package, type_, text)
+        except Exception as e:  # the parser raises several unrelated types; all mean "bad"
+            raise SchemaError(f'{name} does not parse: {e}') from None
+        defined.add(f'{package}/{type_}')
+        for field in spec.fields:
+            if not field.type.is_primitive_type():
+                needed.setdefault(f'{field.type.pkg_name}/{field.type.type}', name)
+    missing = sorted(set(needed) - defined)
+    if missing:
+        raise SchemaError(f'{needed[missing[0]]} needs {missing[0]}, which is not defined in it')
+
+
+def check_definition(definition, type_hash=''):
+    """Check that a complete message definition parses; return its type hash.
+
+    Parameters
+    ----------
+    definition : SchemaDefinition
+    type_hash : str, optional
+        The ``RIHS01_...`` hash the definition should have (a channel's
+        ``topic_type_hash``); empty: not checked.
+
+    Returns
+    -------
+    str
+        The REP-2011 hash of the definition.
+
+    Raises
+    ------
+    SchemaError
+        If the name is not a type name, the encoding is not ``ros2msg`` or ``ros2idl``, a
+        section does not parse, a nested type is not defined, or the hash differs.
+
+    Notes
+    -----
+    A ``ros2msg`` text is parsed section by section by rosidl's ``.msg`` parser
+    (``rosidl_adapter.parser``), then the whole of it, as a reader does, by ``rosbags``
+    (``get_types_from_msg``; ``get_types_from_idl`` for ``ros2idl``), whose type store
+    computes the hash from the parsed fields: comments and layout do not change it, a field
+    or a type that changed does. ``rosbags`` refuses to open a bag whose recorded type hash is
+    not that of its schema, so a definition that passes here opens there.
+    """
+    computed, error = _checked(SchemaDefinition(*definition))
+    if error is not None:
+        raise SchemaError(error)
+    if type_hash and computed != type_hash:
+        raise SchemaError(f'its hash {computed} is not the recorded type hash {type_hash}')
+    return computed
+
+
+@functools.lru_cache(maxsize=512)
+def _checked(definition):
+    """``(hash, None)`` or ``(None, why)``: cached, as a bag has many channels of one type."""
+    try:
+        return _check(definition), None
+    except SchemaError as e:
+        return None, str(e)
+
+
+def _check(definition):
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+    try:
+        name = normalize_type_name(definition.name)
+    except ValueError as e:
+        raise SchemaError(str(e)) from None
+    if '\x00' in definition.text or '\ufffd' in definition.text:
+        raise SchemaError(f'the definition of {name} holds bytes that are not text')
+    try:
+        if definition.encoding == 'ros2msg':
+            _parse_msg_sections(definition)
+            types = get_types_from_msg(definition.text, name)
+        elif definition.encoding == 'ros2idl':
+            types = {}
+            for part in definition.text.split(f'{DELIMITER}\n')[1:]:
+                head, _, idl = part.partition('\n')
+                if not head.startswith('IDL: '):
+                    raise SchemaError(f'an IDL section starts with {head[:40]!r}')
+                types.update(get_types_from_idl(idl))
+        else:
+            raise SchemaError(f'encoding {definition.encoding!r} is not ros2msg or ros2idl')
+        store = get_typestore(Stores.EMPTY)
+        store.register(types)
+        computed = store.hash_rihs01(name)
+    except SchemaError:
+        raise
+    except Exception as e:  # rosbags' parser and type store raise their own types
+        raise SchemaError(f'{name} does not parse: {type(e).__name__}: {e}') from None
+    return computed
