@@ -6,7 +6,11 @@
    read (``BagReader.read_raw``), decode (``decode_imu_batch``), the instruments, the
    estimator with its diagnostics at 1 Hz, and every output written (``write_many``). Runs:
    the four instruments (14.4 million JointState written), one instrument, and the read and
-   decode steps alone. Speed = roll time / wall time.
+   decode steps alone. Speed = roll time / wall time. Then the four instruments once more
+   with every step timed: read (``read_raw`` and the replay's loop), decode
+   (``decode_imu_batch``, ``imu_batch_to_roll``), instruments, statistics (the estimator's
+   inputs, summaries and statuses), encode (JointState, ``/diagnostics``, statistics
+   messages), compression (zstd) and the rest of the writing.
 2. **baseline**: the same messages decoded one at a time with
    ``rclpy.serialization.deserialize_message`` plus ``msgs_util.imu_to_roll``, on a subset
    (``--baseline-n``, default 200000), extrapolated to the hour.
@@ -61,6 +65,76 @@ def _env():
 # ------------------------------------------------------------------------------------------
 # 1. offline replay
 # ------------------------------------------------------------------------------------------
+class _Timers:
+    """Wall time spent inside chosen functions during a replay, by step.
+
+    Each function is wrapped in place for the run (``attach``) and restored after
+    (``detach``); they are called once per block or per publication, not per message, so the
+    wrapping costs nothing measurable. The read step (``BagReader.read_raw`` and the replay's
+    loop over its messages) is what is left of the total.
+    """
+
+    def __init__(self):
+        self.seconds = {}
+        self.cpu = {}
+        self._saved = []
+
+    def wrap(self, owner, name, step):
+        original = getattr(owner, name)
+        seconds, cpu = self.seconds, self.cpu
+        seconds.setdefault(step, 0.0)
+        cpu.setdefault(step, 0.0)
+        stack = []  # nested calls of the same step count once
+
+        def timed(*args, **kwargs):
+            if stack:
+                return original(*args, **kwargs)
+            stack.append(1)
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                seconds[step] += time.perf_counter() - t0
+                cpu[step] += time.process_time() - c0
+                stack.pop()
+
+        self._saved.append((owner, name, original))
+        setattr(owner, name, timed)
+
+    def attach(self):
+        import zstandard
+
+        import msgs_util
+        import msgs_util.diagnostics
+        from gyro_nodes import pipeline
+        from msgs_util import mcap_io
+
+        self.wrap(msgs_util, 'decode_imu_batch', 'decode')
+        self.wrap(msgs_util, 'imu_batch_to_roll', 'decode')
+        self.wrap(pipeline.InstrumentPipeline, 'process_block', 'instruments')
+        self.wrap(pipeline.EstimatorInput, 'process_block', 'statistics')
+        self.wrap(pipeline.EstimatorPipeline, 'summaries', 'statistics')
+        self.wrap(pipeline.EstimatorPipeline, 'statuses', 'statistics')
+        self.wrap(msgs_util, 'encode_joint_state_batch', 'encode')
+        self.wrap(msgs_util.diagnostics, 'serialize_diagnostic_array', 'encode')
+        self.wrap(msgs_util.diagnostics, 'serialize_float64_multi_array', 'encode')
+        self.wrap(mcap_io.BagWriter, 'write_many', 'write')
+        self.wrap(zstandard, 'compress', 'compression')
+        return self
+
+    def detach(self):
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+        self._saved.clear()
+
+    def breakdown(self, total_s, cpu=False):
+        """Seconds per step (wall, or CPU); write is without compression; read is the rest."""
+        out = dict(self.cpu if cpu else self.seconds)
+        out['write'] = out.get('write', 0.0) - out.get('compression', 0.0)
+        out['read_and_loop'] = total_s - sum(out.values())
+        return out
+
+
 def bench_offline(tmp, hours, rate_hz):
     from gyro_nodes.core.roll import RollProcess
     from gyro_nodes.replay import replay_bag, write_roll_bag
@@ -101,10 +175,13 @@ def bench_offline(tmp, hours, rate_hz):
     for label, models in (('four_instruments', list(MODELS)), ('one_instrument',
                                                                 ['gyrostabilizer'])):
         dest = tmp / f'out_{label}'
+        cpu0 = time.process_time()
         res = replay_bag(bag, dest, models=models, param_file=config)
+        cpu = time.process_time() - cpu0
         written = sum(res.written.values())
         out[label] = {
             'wall_s': res.seconds,
+            'cpu_s': cpu,
             'speed_x_real_time': roll_s / res.seconds,
             'us_per_roll_message': res.seconds / n * 1e6,
             'messages_written': written,
@@ -113,8 +190,26 @@ def bench_offline(tmp, hours, rate_hz):
         print(f'replay, {label.replace("_", " ")}: {res.seconds:.1f} s for {roll_s:.0f} s of '
               f'roll = {roll_s / res.seconds:.0f} x real time '
               f'({res.seconds / n * 1e6:.2f} us per roll message, {written} messages '
-              f'written)', flush=True)
+              f'written; CPU {cpu:.1f} s)', flush=True)
         shutil.rmtree(dest)
+
+    # where the time goes: the four instruments again, each step timed
+    dest = tmp / 'out_timed'
+    timers = _Timers().attach()
+    cpu0 = time.process_time()
+    try:
+        res = replay_bag(bag, dest, models=list(MODELS), param_file=config)
+    finally:
+        timers.detach()
+    cpu = time.process_time() - cpu0
+    shutil.rmtree(dest)
+    for key, total, use_cpu in (('steps_wall_s', res.seconds, False), ('steps_cpu_s', cpu, True)):
+        steps = timers.breakdown(total, use_cpu)
+        out[f'four_instruments_{key}'] = steps
+        print(f'replay, four instruments, step by step, {"CPU" if use_cpu else "wall"} time '
+              f'({total:.1f} s in all): '
+              + ', '.join(f'{k} {v:.1f} s ({100 * v / total:.0f} %)'
+                          for k, v in sorted(steps.items(), key=lambda kv: -kv[1])), flush=True)
     return out, bag
 
 

@@ -427,22 +427,23 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
 
             wanted = list(ships) + list(by_params)
             pending = 0
-            for m in reader.read_raw(wanted):
-                ship = ships.get(m.topic)
+            for topic, log_times, datas in reader.read_raw_runs(wanted):  # runs of a topic
+                ship = ships.get(topic)
                 if ship is not None:
-                    ship.payloads.append(m.data)
-                    ship.log_t.append(m.log_time_ns)
-                    pending += 1
+                    ship.payloads.extend(datas)
+                    ship.log_t.extend(log_times.tolist())
+                    pending += len(datas)
                     if pending >= block:
                         flush()
                         pending = 0
                     continue
-                ship = by_params[m.topic]
-                flush()
-                pending = 0
-                if copy_input:
-                    output.add(m.topic, [m.log_time_ns], [m.data])
-                _apply_roll_params(ship, m.data)
+                ship = by_params[topic]
+                for log_time, data in zip(log_times.tolist(), datas):
+                    flush()
+                    pending = 0
+                    if copy_input:
+                        output.add(topic, [log_time], [data])
+                    _apply_roll_params(ship, data)
             flush()
             if state['last_t'] is not None and state['last_pub'] != state['last_t']:
                 _publish(estimator, output, state['last_t'])

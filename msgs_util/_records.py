@@ -134,6 +134,85 @@ def decompress_chunk(header, body, validate_crc=True):
     return out
 
 
+def message_table(data):
+    """Locate the Message records of uncompressed chunk records, with numpy where it can.
+
+    The vectorized :func:`chunk_records` for bulk reading: runs of Message records of equal
+    length (as a writer of fixed-layout messages makes them) are read as strided arrays,
+    other records one at a time. The checks are those of :func:`chunk_records`.
+
+    Returns
+    -------
+    channel_id, log_time, start, end : ndarray
+        Per message, in file order: its channel, log time, and where its data is in
+        ``data`` (``data[start:end]``).
+
+    Raises
+    ------
+    RecordError
+        If a record runs past the end of the chunk or is malformed.
+    """
+    import numpy as np
+
+    n = len(data)
+    runs = []  # (first record offset, stride, count)
+    unpack_record = RECORD_HEADER.unpack_from
+    pos = 0
+    skip_probe = 0
+    while pos < n:
+        if pos + 9 > n:
+            raise RecordError('chunk ends inside a record header')
+        opcode, length = unpack_record(data, pos)
+        end = pos + 9 + length
+        if end > n:
+            raise RecordError(f'record (opcode {opcode:#04x}) runs past the end of its chunk')
+        if opcode != 0x05:
+            pos = end
+            continue
+        if length < MESSAGE_HEADER.size:
+            raise RecordError('Message record is shorter than its fixed fields')
+        stride = 9 + length
+        count = 1
+        if skip_probe:
+            skip_probe -= 1
+        else:  # how many records of the same length follow, probing in doubling windows
+            width = 16
+            while True:
+                base = pos + count * stride
+                m = min(width, (n - base) // stride)
+                if m <= 0:
+                    break
+                ops = np.ndarray((m,), np.uint8, data, base, (stride,))
+                lens = np.ndarray((m,), '<u8', data, base + 1, (stride,))
+                ok = (ops == 0x05) & (lens == length)
+                if ok.all():
+                    count += m
+                    width *= 2
+                    continue
+                count += int(np.argmin(ok))
+                break
+            if count < 8:
+                skip_probe = 32  # short runs: read the next records one at a time
+        runs.append((pos, stride, count))
+        pos += count * stride
+    if not runs:
+        empty = np.empty(0, dtype=np.int64)
+        return empty.astype(np.uint16), empty, empty, empty
+    channel, log_time, start, end = [], [], [], []
+    for first, stride, count in runs:
+        channel.append(np.ndarray((count,), '<u2', data, first + 9, (stride,)))
+        log_time.append(np.ndarray((count,), '<u8', data, first + 15, (stride,)))
+        s = first + 31 + stride * np.arange(count, dtype=np.int64)
+        start.append(s)
+        end.append(s + (stride - 31))
+    return (
+        np.concatenate(channel),
+        np.concatenate(log_time).astype(np.int64),
+        np.concatenate(start),
+        np.concatenate(end),
+    )
+
+
 def chunk_records(data):
     """Split uncompressed chunk records into messages, schemas and channels.
 

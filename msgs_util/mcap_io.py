@@ -1081,6 +1081,16 @@ class _McapFile:
             raise self.corrupt(f'the chunk at byte {index.chunk_start_offset}: {error}') from None
         return messages
 
+    def message_table(self, index):
+        """``(chunk bytes, (channel ids, log times, starts, ends))`` of one chunk."""
+        try:
+            _, data = _records.read_chunk_at(
+                self.stream, index.chunk_start_offset, index.chunk_length
+            )
+            return data, _records.message_table(data)
+        except _records.RecordError as error:
+            raise self.corrupt(f'the chunk at byte {index.chunk_start_offset}: {error}') from None
+
     def metadata_records(self):
         if self.loose is not None:
             return list(self.scanned_metadata)
@@ -1096,6 +1106,22 @@ class _McapFile:
 
     def close(self):
         self.stream.close()
+
+
+def _runs_of(messages):
+    """Group RawMessage items into ``(topic, log_times, payloads)`` runs of one topic."""
+    import numpy as np
+
+    topic, times, payloads = None, [], []
+    for m in messages:
+        if m.topic != topic and payloads:
+            yield topic, np.array(times, dtype=np.int64), payloads
+            times, payloads = [], []
+        topic = m.topic
+        times.append(m.log_time_ns)
+        payloads.append(m.data)
+    if payloads:
+        yield topic, np.array(times, dtype=np.int64), payloads
 
 
 def _keyed(k, stream):
@@ -1351,6 +1377,56 @@ class BagReader:
         names = [{i: c.topic for i, c in file.channels.items()} for file in self._files]
         for k, (channel_id, _, log_time, _, data) in self._merged(topics, None, None):
             yield RawMessage(names[k][channel_id], log_time, data)
+
+    def read_raw_runs(self, topics=None):
+        """Yield the messages of :meth:`read_raw` as runs of one topic.
+
+        The same messages in the same order, grouped into maximal runs of consecutive
+        messages of one topic: ``(topic, log_times, payloads)``, an int64 array and a list
+        of bytes. A bag of one file whose chunks are indexed is read chunk by chunk with
+        numpy (:func:`msgs_util._records.message_table`), without a Python object per
+        message but its bytes; other bags go through :meth:`read_raw`.
+
+        Raises
+        ------
+        BagCorruptError
+            When a chunk does not decompress or its CRC fails.
+        """
+        import numpy as np
+
+        if len(self._files) != 1 or self._files[0].loose is not None:
+            yield from _runs_of(self.read_raw(topics))
+            return
+        file = self._files[0]
+        wanted = None if topics is None else ({topics} if isinstance(topics, str) else set(topics))
+        names = {i: c.topic for i, c in file.channels.items()}
+        channel_ids = None
+        if wanted is not None:
+            channel_ids = {i for i, t in names.items() if t in wanted}
+            if not channel_ids:
+                return
+        for group in self._chunk_groups(file, channel_ids, None, None):
+            tables = [file.message_table(index) for index in group]
+            data = [t[0] for t in tables]
+            parts = [t[1] for t in tables]
+            channel = np.concatenate([p[0] for p in parts])
+            log_time = np.concatenate([p[1] for p in parts])
+            which = np.concatenate([np.full(p[0].size, k) for k, p in enumerate(parts)])
+            start = np.concatenate([p[2] for p in parts])
+            end = np.concatenate([p[3] for p in parts])
+            order = np.argsort(log_time, kind='stable')  # read_raw's order: a stable sort
+            if channel_ids is not None:
+                order = order[np.isin(channel[order], list(channel_ids))]
+            if not order.size:
+                continue
+            channel, log_time = channel[order], log_time[order]
+            which, start, end = which[order], start[order], end[order]
+            cuts = np.flatnonzero((channel[1:] != channel[:-1]) | (which[1:] != which[:-1]))
+            bounds = [0, *(cuts + 1).tolist(), channel.size]
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                buf = data[int(which[a])]
+                payloads = [buf[i:j] for i, j in zip(start[a:b].tolist(), end[a:b].tolist())]
+                yield names[int(channel[a])], log_time[a:b], payloads
 
     def verify(self):
         """Decompress and CRC-check every chunk; raise BagCorruptError on the first bad one.

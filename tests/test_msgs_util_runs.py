@@ -1,0 +1,78 @@
+"""``BagReader.read_raw_runs`` gives exactly ``read_raw``'s messages, grouped by topic runs.
+
+Its fast path parses chunks with numpy (``_records.message_table``): runs of equal-length
+Message records as strided arrays, the rest one by one. Checked on the sample bags (chunks
+of the batch writer), on a bag written message by message with interleaved topics of
+different lengths, and chunk by chunk against ``chunk_records``.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from msgs_util import BagReader, BagWriter, _records, roll_to_imu_batch
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLES = sorted(p.parent for p in (REPO / 'bags').glob('*/*.mcap'))
+
+
+def _mixed_bag(path):
+    """Three topics, two payload lengths, interleaved, plus a run of one topic."""
+    from std_msgs.msg import String
+
+    from msgs_util import serialize_message
+
+    t = np.arange(1, 401, dtype=np.int64) * 1_000_000
+    rows = roll_to_imu_batch(t, np.zeros(t.size), np.ones(t.size), 'imu')
+    with BagWriter(path, fsync=False, chunk_duration_ns=100_000_000) as w:
+        w.add_topic('/a', 'sensor_msgs/msg/Imu')
+        w.add_topic('/b', 'sensor_msgs/msg/Imu')
+        w.add_topic('/c', 'std_msgs/msg/String')
+        for k in range(200):
+            w.write('/a' if k % 3 else '/b', bytes(rows[k]), int(t[k]))
+            if k % 7 == 0:
+                w.write('/c', serialize_message(String(data='x' * (k % 5))), int(t[k]))
+        w.write_many([('/a', t[200:], rows[200:])])
+    return path
+
+
+def _flat(runs):
+    return [
+        (topic, int(t), bytes(p))
+        for topic, times, payloads in runs
+        for t, p in zip(times.tolist(), payloads)
+    ]
+
+
+@pytest.mark.parametrize('which', [*SAMPLES, 'mixed'], ids=[*(p.name for p in SAMPLES), 'mixed'])
+def test_runs_are_read_raw(which, tmp_path):
+    bag = _mixed_bag(tmp_path / 'mixed') if which == 'mixed' else which
+    with BagReader(bag) as r:
+        topics = sorted(t.name for t in r.topics())
+        for sel in (None, topics[:1], topics[1::2]):
+            expected = [(m.topic, m.log_time_ns, bytes(m.data)) for m in r.read_raw(sel)]
+            runs = list(r.read_raw_runs(sel))
+            assert _flat(runs) == expected
+            assert all(len(times) == len(p) > 0 for _, times, p in runs)
+
+
+def test_message_table_is_chunk_records(tmp_path):
+    bag = _mixed_bag(tmp_path / 'mixed')
+    mcap = next(bag.glob('*.mcap'))
+    with open(mcap, 'rb') as stream:
+        from mcap.reader import make_reader
+
+        indexes = make_reader(stream).get_summary().chunk_indexes
+        assert len(indexes) > 2
+        for index in indexes:
+            _, data = _records.read_chunk_at(stream, index.chunk_start_offset, index.chunk_length)
+            messages, _, _ = _records.chunk_records(data)
+            channel, log_time, start, end = _records.message_table(data)
+            assert channel.tolist() == [m[0] for m in messages]
+            assert log_time.tolist() == [m[2] for m in messages]
+            assert [bytes(data[i:j]) for i, j in zip(start, end)] == [
+                bytes(m[4]) for m in messages
+            ]
+    with pytest.raises(_records.RecordError, match='runs past'):
+        _records.message_table(data[:-3])
