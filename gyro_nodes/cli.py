@@ -496,6 +496,8 @@ def _configure_design(p):
     p.add_argument('--bounds', type=float, nargs=2, default=None, metavar=('LOW', 'HIGH'),
                    help='searched range of the free parameter (default: 1e-3..1e3 x its '
                    'reference value, within its declared range)')
+    p.add_argument('--roll-from', metavar='INPUT', help='design under the roll identified '
+                   'from a measured record (a bag or a CSV file, as gyro-errors identify)')
 
 
 def _render_design(doc):
@@ -528,6 +530,12 @@ def run_design(args):
     from .core.design import admissible_interval
 
     inst, roll = _model_and_roll(args)
+    if args.roll_from is not None:
+        if args.roll:
+            raise ParameterError('roll-from', args.roll_from, 'give --roll or --roll-from')
+        from .identify_cli import identified_roll
+
+        roll = identified_roll(args.roll_from)[1]
     params = _key_values(args.param, '--param')
     limits = _key_values(args.max_std, '--max-std')
     res = admissible_interval(args.model, args.free, limits, roll=roll, params=params,
@@ -633,9 +641,12 @@ SUBCOMMANDS = [
     Subcommand('replay', 'the instruments and the estimator on the roll of a bag, offline',
                lambda p: importlib.import_module('gyro_nodes.replay').configure(p),
                'gyro_nodes.replay:run'),
-    Subcommand('roll-bag', 'write a bag of roll from the exact generator, reproducibly',
-               lambda p: importlib.import_module('gyro_nodes.replay').configure_roll_bag(p),
-               'gyro_nodes.replay:run_roll_bag'),
+    Subcommand('roll-bag', 'write a bag of roll from the exact generator (or a CSV record)',
+               lambda p: importlib.import_module('gyro_nodes.identify_cli').configure_roll_bag(p),
+               'gyro_nodes.identify_cli:run_roll_bag'),
+    Subcommand('identify', 'identify the roll process of a measured record; predicted errors',
+               lambda p: importlib.import_module('gyro_nodes.identify_cli').configure(p),
+               'gyro_nodes.identify_cli:run'),
 ]
 
 

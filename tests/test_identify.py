@@ -1,0 +1,200 @@
+"""Roll identification (issue 8, part 2): the likelihood, the fit, the refusals.
+
+Synthetic records come from the exact generator (``RollGenerator``); a record of two bands
+is the sum of two independent generators. Irregular stamps: the generator runs at a fine
+step and every record keeps samples separated by a random number of fine steps (jitter of
++-50% about the mean step); a gap is a span of samples removed.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from gyro_nodes.core import identify as idf
+from gyro_nodes.core.roll import RollGenerator, RollProcess
+
+ROLL_A = RollProcess.from_params(form='angle', variance=0.03, mu=0.1, lam=0.8)
+ROLL_B = RollProcess.from_params(form='angle', variance=0.01, mu=0.15, lam=1.6)
+
+
+def _record(rolls, duration_s, seed, fine_dt=0.1, mean_steps=4, gap=(0.4, 0.45)):
+    """Irregular stamps (steps of 2..6 fine steps), one gap (a fraction of the span)."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s / fine_dt)
+    y = np.zeros(n)
+    for k, roll in enumerate(rolls):
+        t, x = RollGenerator(roll, fine_dt, np.random.default_rng([seed, k])).next(n)
+        y += x[:, 0]
+    steps = rng.integers(mean_steps // 2, mean_steps + mean_steps // 2 + 1, n)
+    idx = np.cumsum(steps)
+    idx = idx[idx < n]
+    t, y = t[idx], y[idx]
+    if gap is not None:
+        keep = (t < gap[0] * duration_s) | (t > gap[1] * duration_s)
+        t, y = t[keep], y[keep]
+    return t, y
+
+
+# ------------------------------------------------------------------------------------------
+# the correlation in celerite2's terms
+# ------------------------------------------------------------------------------------------
+def test_sho_map_is_exact():
+    from celerite2 import terms
+
+    for D, mu, lam in ((0.03, 0.1, 0.8), (2.0, 1.3, 0.2), (1e-4, 0.01, 5.0)):
+        S0, w0, Q = idf.sho_parameters(D, mu, lam)
+        sho = terms.SHOTerm(S0=S0, w0=w0, Q=Q)
+        direct = idf.celerite_term([D], [mu], [lam])
+        np.testing.assert_allclose(np.concatenate(sho.get_coefficients()),
+                                   np.concatenate(direct.get_coefficients()), rtol=1e-12)
+        roll = RollProcess.from_params(form='angle', variance=D, mu=mu, lam=lam)
+        tau = np.linspace(0.0, 40.0, 101)
+        np.testing.assert_allclose(direct.get_value(tau), roll.correlation(tau), rtol=1e-12,
+                                   atol=1e-15 * D)
+        w = np.linspace(0.0, 10.0, 57)
+        # celerite2's spectrum is S / sqrt(2 pi) of MODELS.md's (1/2pi) convention
+        np.testing.assert_allclose(sho.get_psd(w) * math.sqrt(2.0 * math.pi),
+                                   roll.spectral_density(w), rtol=1e-12)
+        back = idf.component_from_sho(S0, w0, Q)
+        np.testing.assert_allclose(back, (D, mu, lam), rtol=1e-12)
+    with pytest.raises(ValueError, match='must exceed 1/2'):
+        idf.component_from_sho(1.0, 1.0, 0.4)
+
+
+def test_celerite_agrees_with_a_kalman_filter_on_the_core_discretization():
+    rng = np.random.default_rng(5)
+    t, y = _record([ROLL_A, ROLL_B], 300.0, 11)
+    y = y + rng.normal(0.0, 0.01, y.size)
+    comps = ([0.02, 0.012], [0.12, 0.2], [0.75, 1.7])
+    for noise in (1e-4, 0.0):
+        ll_c = idf.log_likelihood(t, y, *comps, noise)
+        ll_k = idf.kalman_log_likelihood(t, y, *comps, noise)
+        assert abs(ll_c - ll_k) <= 1e-8 * abs(ll_k), (ll_c, ll_k)
+    # the fit's own likelihood and its exact gradient
+    lik = idf._Likelihood(t, y)
+    x = idf._pack(*comps, 1e-4)
+    ll, g = lik.value_and_grad(x)
+    assert ll == pytest.approx(idf.log_likelihood(t, y, *comps, 1e-4), rel=1e-12)
+    h = 1e-6
+    for j in range(x.size):
+        e = np.zeros(x.size)
+        e[j] = h
+        num = (lik.value(x + e) - lik.value(x - e)) / (2 * h)
+        assert g[j] == pytest.approx(num, rel=1e-5, abs=1e-4)
+
+
+def test_integral_of_the_squared_correlation():
+    from scipy.integrate import quad
+
+    comps = ([0.02, 0.012, 0.004], [0.12, 0.2, 0.5], [0.75, 1.7, 1.9])
+
+    def K(tau):
+        return sum(RollProcess.from_params(form='angle', variance=D, mu=m, lam=lam)
+                   .correlation(tau) for D, m, lam in zip(*comps))
+
+    ref = 2.0 * quad(lambda s: K(s) ** 2, 0.0, np.inf, limit=400)[0]
+    assert idf.integral_correlation_squared(*comps) == pytest.approx(ref, rel=1e-8)
+
+
+# ------------------------------------------------------------------------------------------
+# the record
+# ------------------------------------------------------------------------------------------
+def test_prepare_record_counts_and_segments():
+    t = np.arange(400) * 0.5
+    x = np.sin(t) + 0.3
+    x[[3, 50]] = np.nan
+    t[7] = np.inf
+    t[100] = t[99]                  # a repeated stamp
+    t[200:] += 30.0                 # a gap of 30 s
+    rec = idf.prepare_record(t, x)
+    assert rec.n_dropped_nonfinite == 3
+    assert rec.n_dropped_order == 1
+    assert rec.n == 396
+    assert len(rec.segments) == 2
+    assert rec.mean_offset == pytest.approx(np.nanmean(np.where(np.isfinite(t), x, np.nan)),
+                                            abs=1e-3)
+    assert abs(np.mean(rec.y)) < 1e-12
+    assert rec.duration_s == pytest.approx(rec.span_s - 30.0, abs=0.6)
+
+
+# ------------------------------------------------------------------------------------------
+# identification of synthetic records
+# ------------------------------------------------------------------------------------------
+def _within(c, roll):
+    for name, true in (('variance', roll.variance), ('mu', roll.mu), ('lam', roll.lam),
+                       ('nu', roll.nu), ('period_s', 2 * math.pi / roll.lam)):
+        lo, hi = c.ci95[name]
+        assert lo <= true <= hi, (name, lo, true, hi)
+
+
+def test_one_band_irregular_stamps_and_a_gap():
+    t, y = _record([ROLL_A], 1200.0, 1)
+    ident = idf.identify_roll(t, y + 0.07, max_components=3)
+    assert ident.K == 1
+    assert len(ident.segments) == 2
+    _within(ident.components[0], ROLL_A)
+    lo, hi = ident.mean_offset_ci95
+    assert lo <= 0.07 <= hi
+    crit = {r['K']: r for r in ident.criterion}
+    assert crit[2]['delta_bic'] > 0 and crit[0]['delta_bic'] > 0
+    doc = ident.as_dict()
+    assert set(doc['components'][0]) >= {
+        f'{k}{s}' for k in ('variance', 'mu', 'lam', 'nu', 'period_s')
+        for s in ('', '_ci95_low', '_ci95_high')}
+
+
+def test_two_bands_irregular_stamps_and_a_gap():
+    t, y = _record([ROLL_A, ROLL_B], 1200.0, 2)
+    ident = idf.identify_roll(t, y, max_components=3)
+    assert ident.K == 2
+    low, high = ident.components
+    _within(low, ROLL_A)
+    _within(high, ROLL_B)
+    crit = {r['K']: r for r in ident.criterion}
+    assert crit[1]['delta_bic'] > 50.0
+    lo, hi = ident.variance_ci95
+    assert lo <= ROLL_A.variance + ROLL_B.variance <= hi
+
+
+# ------------------------------------------------------------------------------------------
+# refusals
+# ------------------------------------------------------------------------------------------
+def test_refuses_all_nan():
+    t = np.arange(1000) * 0.1
+    with pytest.raises(idf.IdentificationRefused, match='0 usable samples') as exc:
+        idf.identify_roll(t, np.full(t.size, np.nan))
+    assert exc.value.kind == 'too_few_samples'
+    assert isinstance(exc.value, ValueError)
+
+
+def test_refuses_too_short():
+    t, y = _record([ROLL_A], 90.0, 3, mean_steps=2, gap=None)   # about 11 periods
+    with pytest.raises(idf.IdentificationRefused, match='dominant periods') as exc:
+        idf.identify_roll(t, y, max_components=2)
+    assert exc.value.kind == 'too_short'
+
+
+def test_refuses_white_noise():
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.3, 0.7, 2000))
+    with pytest.raises(idf.IdentificationRefused, match='no oscillatory component') as exc:
+        idf.identify_roll(t, rng.normal(0.0, 0.1, t.size), max_components=2)
+    assert exc.value.kind == 'not_oscillatory'
+
+
+def test_refuses_a_step_in_variance():
+    t, y = _record([ROLL_A], 1200.0, 5, gap=None)
+    y = np.where(t > 600.0, 2.0 * y, y)
+    with pytest.raises(idf.IdentificationRefused, match='non-stationary') as exc:
+        idf.identify_roll(t, y, max_components=2)
+    assert exc.value.kind == 'non_stationary'
+
+
+def test_froude_scaling_scales_the_periods():
+    t, y = _record([ROLL_A], 1000.0, 6, gap=None)
+    a = idf.identify_roll(t, y, max_components=1)
+    ts, ys, _ = idf.froude_scale(t, y, None, 25.0)
+    b = idf.identify_roll(ts, ys, max_components=1)
+    assert b.components[0].period_s == pytest.approx(5.0 * a.components[0].period_s, rel=1e-4)
+    assert b.components[0].variance == pytest.approx(a.components[0].variance, rel=1e-4)
