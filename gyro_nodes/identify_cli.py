@@ -39,7 +39,8 @@ import numpy as np
 from .core.errors import ParameterError
 
 __all__ = ['read_record', 'read_csv', 'read_bag', 'identification_document', 'configure',
-           'run', 'configure_roll_bag', 'run_roll_bag', 'write_csv_bag', 'identified_roll']
+           'run', 'configure_roll_bag', 'run_roll_bag', 'write_csv_bag', 'identified_roll',
+           'identify_ship', 'replay_theory']
 
 _NS = 1_000_000_000
 _MODELS = ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass')
@@ -306,3 +307,67 @@ def run_roll_bag(args):
         return 2
     print(f'{args.out}: {n} roll samples from {args.from_csv}')
     return 0
+
+
+# ------------------------------------------------------------------------------------------
+# replay: the theory of a bag without roll/params
+# ------------------------------------------------------------------------------------------
+def identify_ship(reader, ship, axis='x'):
+    """Identify the roll of a replayed ship from its own Imu samples.
+
+    Returns the :class:`~gyro_nodes.pipeline.RollInfo` of the identified roll (the step is the
+    median step), and keeps the identification and the predictions on ``ship``; None, with
+    one line on stderr, when the record is refused (the replay then has no theory).
+    """
+    from msgs_util import decode_imu_batch, imu_batch_to_roll
+
+    from .core.identify import IdentificationRefused, identify_roll, predict
+    from .core.instruments import make_instrument
+    from .pipeline import RollInfo
+
+    payloads = [bytes(m.data) for m in reader.read_raw([ship.imu_topic])]
+    if not payloads:
+        return None
+    t_ns, angle, rate = imu_batch_to_roll(decode_imu_batch(payloads, frame_ids=False), axis)
+    t_s = (np.asarray(t_ns, dtype=np.int64) - int(t_ns[0])) * 1e-9
+    try:
+        ident = identify_roll(t_s, angle, rate)
+    except IdentificationRefused as exc:
+        print(f'gyro-errors: no theory for {ship.imu_topic}: the bag has no roll/params and '
+              f'the roll is not identified: {exc.reason}', file=sys.stderr)
+        return None
+    ship.identification = ident
+    ship.predicted = {model: predict(ident, make_instrument(model, ship.values.get(model, {})))
+                      for model in ship.instruments}
+    dt = ident.median_step_s
+    rec = {'form': 'spectrum', 'source': 'identified', 'K': ident.K,
+           'components': [c.as_dict() for c in ident.components]}
+    return RollInfo(ident.roll, 1.0 / dt, dt, 0, 0, rec)
+
+
+def replay_theory(ships, summaries):
+    """``'<ns>/<model>/<channel>'`` -> ``theory_source`` (``'declared'``, ``'identified'`` or
+    None), ``predicted_std`` and its 95% interval (identified roll only: a declared roll is
+    exact, its theory std has no interval)."""
+    out = {}
+    for ship in ships.values():
+        pred = getattr(ship, 'predicted', None)
+        source = ('identified' if pred is not None else
+                  'declared' if ship.roll_info is not None else None)
+        for model in ship.instruments:
+            label = f'{ship.ns}/{model}'.lstrip('/')
+            for name, d in summaries.items():
+                if not name.startswith(label + '/'):
+                    continue
+                ch = name[len(label) + 1:]
+                row = {'theory_source': source, 'predicted_std': None,
+                       'predicted_std_ci95_low': None, 'predicted_std_ci95_high': None}
+                if pred is not None and ch in pred[model]:
+                    p = pred[model][ch]
+                    row.update(predicted_std=p['std'], predicted_std_ci95_low=p['std_ci95_low'],
+                               predicted_std_ci95_high=p['std_ci95_high'])
+                elif source == 'declared':
+                    std = d.get('theory_std')
+                    row['predicted_std'] = None if std is None or std != std else std
+                out[name] = row
+    return out

@@ -208,6 +208,7 @@ class ReplayResult:
     seconds: float
     roll_s: float
     out: str
+    theory: dict = None     # '<ns>/<model>/<channel>' -> theory_source, predicted_std, ...
 
 
 def _label(ns, model):
@@ -395,7 +396,7 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
                 ship.values[model] = values
                 ship.pending_out[model] = []
             if ship.params_topic is None:
-                _roll_without_params(reader, ship, params, roll)
+                _roll_without_params(reader, ship, params, roll, axis)
             ships[topic] = ship
         by_params = {s.params_topic: s for s in ships.values() if s.params_topic}
 
@@ -459,8 +460,11 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
         reader.close()
     roll_s = (0.0 if state['first_t'] is None
               else (state['last_t'] - state['first_t']) * 1e-9)
+    from .identify_cli import replay_theory
+
     return ReplayResult(summaries, instruments, state['count'], dict(output.written),
-                        time.perf_counter() - wall0, roll_s, os.fspath(out))
+                        time.perf_counter() - wall0, roll_s, os.fspath(out),
+                        replay_theory(ships, summaries))
 
 
 def _qos_of(reader, topic, default=None):
@@ -470,8 +474,9 @@ def _qos_of(reader, topic, default=None):
     return default or _QOS_DATA
 
 
-def _roll_without_params(reader, ship, params, roll):
-    """Roll law and step of a ship whose bag has no roll/params (CLI, parameter file)."""
+def _roll_without_params(reader, ship, params, roll, axis='x'):
+    """Roll law and step of a ship whose bag has no roll/params (CLI, parameter file), else
+    the roll identified from the ship's own samples (:func:`identify_cli.identify_ship`)."""
     section = params.params_for(f'{ship.ns}/roll_generator')
     given = {k: v for k, v in section.items() if k in _ROLL_PARAM_KEYS + ('rate_hz',)}
     if section.get('form') == 'spectrum':     # the node's spectrum_* arrays
@@ -482,7 +487,12 @@ def _roll_without_params(reader, ship, params, roll):
     given.update(roll or {})
     rate_hz = given.pop('rate_hz', None)
     if not any(k in given for k in _ROLL_PARAM_KEYS):
-        return                        # no roll at all: the step from the stamps, no theory
+        from .identify_cli import identify_ship
+
+        info = identify_ship(reader, ship, axis)   # None (refused): no theory
+        if info is not None:
+            _set_roll(ship, info)
+        return
     if 'lam' in given and 'nu' in given:
         given.pop('nu' if 'lam' in (roll or {}) else 'lam')
     law = RollProcess.from_params(given)
@@ -736,14 +746,17 @@ def _fmt(x, digits=4):
 
 def _table(result):
     head = ['channel', 'samples', 'rejected', 'std', 'std 95% CI', 'theory std', 'std/theory',
-            'mean', 'theory mean']
+            'mean', 'theory mean', 'theory_source', 'predicted std 95% CI']
     rows = []
     for name, d in result.summaries.items():
         lo, hi = d['ci95_variance_low'], d['ci95_variance_high']
         ci = '-' if math.isnan(lo) else f'[{_fmt(math.sqrt(lo))}, {_fmt(math.sqrt(hi))}]'
+        th = (result.theory or {}).get(name, {})
+        pci = ('-' if th.get('predicted_std_ci95_low') is None else
+               f'[{_fmt(th["predicted_std_ci95_low"])}, {_fmt(th["predicted_std_ci95_high"])}]')
         rows.append([name, str(d['samples']), str(d['rejected']), _fmt(d['std']), ci,
                      _fmt(d['theory_std']), _fmt(d['std_ratio'], 3), _fmt(d['mean']),
-                     _fmt(d['theory_mean'])])
+                     _fmt(d['theory_mean']), th.get('theory_source') or '-', pci])
     widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
     lines = ['  '.join(h.ljust(w) for h, w in zip(head, widths))]
     lines.append('-' * len(lines[0]))
@@ -772,7 +785,9 @@ def run(args):
                         publish_hz=args.publish_hz, copy_input=args.copy_input,
                         chunk_s=args.chunk_s)
     if args.json:
-        doc = {'summaries': result.summaries, 'instruments': result.instruments,
+        summaries = {k: {**v, **(result.theory or {}).get(k, {})}
+                     for k, v in result.summaries.items()}
+        doc = {'summaries': summaries, 'instruments': result.instruments,
                'roll_messages': result.roll_messages, 'written': result.written,
                'seconds': result.seconds, 'roll_s': result.roll_s, 'out': result.out}
         print(json.dumps(_jsonable(doc), allow_nan=False))

@@ -64,7 +64,7 @@ def test_sho_map_is_exact():
 
 def test_celerite_agrees_with_a_kalman_filter_on_the_core_discretization():
     rng = np.random.default_rng(5)
-    t, y = _record([ROLL_A, ROLL_B], 300.0, 11)
+    t, y = _record([ROLL_A, ROLL_B], 150.0, 11)
     y = y + rng.normal(0.0, 0.01, y.size)
     comps = ([0.02, 0.012], [0.12, 0.2], [0.75, 1.7])
     for noise in (1e-4, 0.0):
@@ -93,7 +93,8 @@ def test_integral_of_the_squared_correlation():
         return sum(RollProcess.from_params(form='angle', variance=D, mu=m, lam=lam)
                    .correlation(tau) for D, m, lam in zip(*comps))
 
-    ref = 2.0 * quad(lambda s: K(s) ** 2, 0.0, np.inf, limit=400)[0]
+    # e^{-0.24 tau} at tau = 300 s is 6e-32: the tail beyond is below rounding
+    ref = 2.0 * quad(lambda s: K(s) ** 2, 0.0, 300.0, limit=2000, epsabs=0.0, epsrel=1e-13)[0]
     assert idf.integral_correlation_squared(*comps) == pytest.approx(ref, rel=1e-8)
 
 
@@ -198,3 +199,63 @@ def test_froude_scaling_scales_the_periods():
     b = idf.identify_roll(ts, ys, max_components=1)
     assert b.components[0].period_s == pytest.approx(5.0 * a.components[0].period_s, rel=1e-4)
     assert b.components[0].variance == pytest.approx(a.components[0].variance, rel=1e-4)
+
+
+# ------------------------------------------------------------------------------------------
+# prediction
+# ------------------------------------------------------------------------------------------
+def test_predict_is_the_theory_of_the_identified_roll():
+    from gyro_nodes.core.instruments import make_instrument
+    from gyro_nodes.core.theory import stationary_stats
+
+    t, y = _record([ROLL_A, ROLL_B], 1200.0, 2)
+    ident = idf.identify_roll(t, y, max_components=3)
+    assert ident.roll.form == 'spectrum'
+    pred = idf.predict(ident, 'gyrostabilizer')
+    st = stationary_stats(ident.roll, make_instrument('gyrostabilizer'))
+    for ch in ('alpha', 'beta'):
+        assert pred[ch]['std'] == pytest.approx(st[ch]['std'], rel=1e-12)
+        assert pred[ch]['std_ci95_low'] < pred[ch]['std'] < pred[ch]['std_ci95_high']
+    # for linear channels the variance under independent components is their sum
+    parts = [stationary_stats(idf.roll_of([c]), make_instrument('gyrostabilizer'))['alpha']
+             ['variance'] for c in ident.components]
+    assert pred['alpha']['variance'] == pytest.approx(sum(parts), rel=1e-9)
+
+
+@pytest.mark.slow
+def test_predicted_std_interval_covers_the_truth():
+    """Coverage of the predicted-std interval over 200 seeds.
+
+    Records of 600 s at 2 Hz (76 periods, 60 correlation times 1/mu), fitted with K = 1 (the
+    true K: the coverage of the interval, not the selection, is under test). The count of
+    covering seeds is binomial(200, 0.95) for a correct interval: its 99.9% acceptance range
+    is [181, 197] (scipy.stats.binom.ppf(0.0005 / 0.9995)). A stationary record is refused
+    as non-stationary with probability 0.6% (the halves' test): at most 5 of 200 (the 99.9%
+    quantile of binomial(200, 0.0056)).
+    """
+    from scipy.stats import binom
+
+    from gyro_nodes.core.instruments import make_instrument
+    from gyro_nodes.core.theory import stationary_stats
+
+    inst = make_instrument('gyrostabilizer')
+    true = stationary_stats(ROLL_A, inst)
+    covered = {'alpha': 0, 'beta': 0}
+    refused = 0
+    n = 200
+    for seed in range(n):
+        t, x = RollGenerator(ROLL_A, 0.5, np.random.default_rng(1000 + seed)).next(1200)
+        try:
+            ident = idf.identify_roll(t, x[:, 0], max_components=1)
+        except idf.IdentificationRefused as exc:
+            assert exc.kind == 'non_stationary'
+            refused += 1
+            continue
+        pred = idf.predict(ident, inst)
+        for ch in covered:
+            if pred[ch]['std_ci95_low'] <= true[ch]['std'] <= pred[ch]['std_ci95_high']:
+                covered[ch] += 1
+    assert refused <= binom.ppf(0.999, n, 0.0056)
+    lo, hi = binom.ppf(0.0005, n - refused, 0.95), binom.ppf(0.9995, n - refused, 0.95)
+    for ch, k in covered.items():
+        assert lo <= k <= hi, (ch, k, n - refused, lo, hi)

@@ -440,19 +440,19 @@ def kalman_log_likelihood(t, y, variances, mus, lams, noise_variance=0.0):
 
     rolls = [RollProcess.from_params(form='angle', variance=D, mu=m, lam=lam)
              for D, m, lam in zip(variances, mus, lams, strict=True)]
-    Fs, Gs = zip(*(r.shaping_filter() for r in rolls), strict=True)
-    F = block_diag(*Fs)
-    G = np.concatenate(Gs)
+    filters = [r.shaping_filter() for r in rolls]
     P = block_diag(*(r.stationary_covariance() for r in rolls))
-    H = np.zeros(F.shape[0])
+    H = np.zeros(P.shape[0])
     H[0::2] = 1.0
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
-    x = np.zeros(F.shape[0])
+    x = np.zeros(P.shape[0])
     ll = 0.0
     for k in range(t.size):
-        if k:
-            Phi, Qd = exact_noise_discretization(F, G, t[k] - t[k - 1])
+        if k:       # independent components: one discretization each, block diagonal
+            blocks = [exact_noise_discretization(F, G, t[k] - t[k - 1]) for F, G in filters]
+            Phi = block_diag(*(b[0] for b in blocks))
+            Qd = block_diag(*(b[1] for b in blocks))
             x = Phi @ x
             P = Phi @ P @ Phi.T + Qd
         s = float(H @ P @ H) + noise_variance
