@@ -64,7 +64,7 @@ def test_sho_map_is_exact():
 
 def test_celerite_agrees_with_a_kalman_filter_on_the_core_discretization():
     rng = np.random.default_rng(5)
-    t, y = _record([ROLL_A, ROLL_B], 150.0, 11)
+    t, y = _record([ROLL_A, ROLL_B], 100.0, 11)
     y = y + rng.normal(0.0, 0.01, y.size)
     comps = ([0.02, 0.012], [0.12, 0.2], [0.75, 1.7])
     for noise in (1e-4, 0.0):
@@ -226,7 +226,7 @@ def test_predict_is_the_theory_of_the_identified_roll():
 def test_predicted_std_interval_covers_the_truth():
     """Coverage of the predicted-std interval over 200 seeds.
 
-    Records of 600 s at 2 Hz (76 periods, 60 correlation times 1/mu), fitted with K = 1 (the
+    Records of 400 s at 1 Hz (51 periods, 40 correlation times 1/mu), fitted with K = 1 (the
     true K: the coverage of the interval, not the selection, is under test). The count of
     covering seeds is binomial(200, 0.95) for a correct interval: its 99.9% acceptance range
     is [181, 197] (scipy.stats.binom.ppf(0.0005 / 0.9995)). A stationary record is refused
@@ -244,7 +244,7 @@ def test_predicted_std_interval_covers_the_truth():
     refused = 0
     n = 200
     for seed in range(n):
-        t, x = RollGenerator(ROLL_A, 0.5, np.random.default_rng(1000 + seed)).next(1200)
+        t, x = RollGenerator(ROLL_A, 1.0, np.random.default_rng(1000 + seed)).next(400)
         try:
             ident = idf.identify_roll(t, x[:, 0], max_components=1)
         except idf.IdentificationRefused as exc:

@@ -105,6 +105,7 @@ def test_roll_bag_from_csv_round_trip(tmp_path, capsys):
     path = _csv(tmp_path / 'roll.csv', t, theta, rate)
     out = tmp_path / 'bag'
     assert main(['roll-bag', str(out), '--from-csv', str(path)]) == 0
+    assert 'roll samples from' in capsys.readouterr().out
     tb, ab, rb = identify_cli.read_bag(out)
     np.testing.assert_allclose(tb, t - t[0], atol=1e-9)
     np.testing.assert_allclose(ab, theta, rtol=0, atol=1e-12)

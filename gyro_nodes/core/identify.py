@@ -83,7 +83,7 @@ MAX_COMPONENTS = 4
 #: Two-sided 95% normal quantile.
 _Z95 = 1.959963984540054
 #: Samples of the thinned record of the search (all samples when fewer).
-_SEARCH_SAMPLES = 12000
+_SEARCH_SAMPLES = 4000
 
 
 class IdentificationRefused(ParameterError):
@@ -900,7 +900,7 @@ def _white_ll(y):
 
 def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
                   gap_factor=GAP_FACTOR, min_periods=MIN_PERIODS, seed=0,
-                  search_samples=_SEARCH_SAMPLES, exhaustive=False):
+                  search_samples=_SEARCH_SAMPLES, exhaustive=False, max_variance_ratio=1.5):
     """Identify the roll process of a record by maximum likelihood, ``K`` by BIC.
 
     Parameters
@@ -922,6 +922,11 @@ def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
     exhaustive : bool
         Fit every ``K`` up to ``max_components``; by default the search stops after the
         first ``K`` whose criterion is above that of ``K - 1`` (the rows beyond say so).
+    max_variance_ratio : float
+        A record whose halves' variances have disjoint 95% intervals is refused as
+        non-stationary when they also differ by more than this factor; below it the record
+        is kept with a note (a long record detects any slow drift of the sea state, which
+        the average over the record then describes).
 
     Returns
     -------
@@ -995,7 +1000,8 @@ def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
     if m > 1:                         # polish the chosen K on every sample
         x, ll, ok = _optimize(lik_full, fit.x, _bounds(fit.K, record, var))
         fit = _Fit(fit.K, x, ll, ok)
-    return _finish(record, lik_full, fit, tuple(rows), min_periods, base_details, m)
+    return _finish(record, lik_full, fit, tuple(rows), min_periods, base_details, m,
+                   max_variance_ratio)
 
 
 def _thinning(record, peaks, search_samples):
@@ -1009,7 +1015,8 @@ def _thinning(record, peaks, search_samples):
     return max(1, min(m, int(nyq / (4.0 * w_max))))
 
 
-def _finish(record, lik, fit, criterion, min_periods, details, thinned_by=1):
+def _finish(record, lik, fit, criterion, min_periods, details, thinned_by=1,
+            max_variance_ratio=1.5):
     K = fit.K
     x = fit.x
     D, mu, lam, noise = _unpack(x)
@@ -1022,6 +1029,10 @@ def _finish(record, lik, fit, criterion, min_periods, details, thinned_by=1):
     # a parameter at its bound (the noise of a noise-free record) is held fixed there
     free = np.array([not (x[j] - b[0] < 1e-3 or b[1] - x[j] < 1e-3)
                      for j, b in enumerate(bounds)])
+    # the noise of a (nearly) noise-free record: its log has less than unit information
+    # (its interval would span more than a factor e^4), so it is held where it is
+    if -H[-1, -1] < 1.0:
+        free[-1] = False
     cov = None
     notes = []
     Hf = -H[np.ix_(free, free)]
@@ -1036,8 +1047,8 @@ def _finish(record, lik, fit, criterion, min_periods, details, thinned_by=1):
         notes.append('the observed information is not positive definite at the optimum: '
                      'no intervals')
     if not free[-1]:
-        notes.append('the noise variance is at its lower bound (a noise-free record): held '
-                     'fixed, noise_variance reported as 0')
+        notes.append(f'the noise variance ({noise:.3g}) is below what the record resolves: '
+                     'held fixed, reported as 0')
         noise = 0.0
     T = record.duration_s
     comps = []
@@ -1095,15 +1106,23 @@ def _finish(record, lik, fit, criterion, min_periods, details, thinned_by=1):
             s = math.sqrt(max(cov[-1, -1], 0.0))
             noise_ci = _log_ci(noise, s)
         else:
-            noise_ci = (0.0, float(np.exp(bounds[-1][0])))
+            noise_ci = (0.0, None)          # not resolved: no upper bound given
     stat = _stationarity(record, D, mu, lam, noise)
-    if stat['inconsistent']:
+    ratio = max(stat['variance_first'], stat['variance_second']) / max(
+        min(stat['variance_first'], stat['variance_second']), 1e-300)
+    stat['variance_ratio'] = ratio
+    if stat['inconsistent'] and ratio <= max_variance_ratio:
+        notes.append(f'the variances of the two halves differ by a factor {ratio:.3g} beyond '
+                     'their intervals (a slowly changing sea state): the identified roll is '
+                     "the record's average")
+    if stat['inconsistent'] and ratio > max_variance_ratio:
         raise IdentificationRefused(
             'non_stationary',
             f'non-stationary: the variances of the two halves, {stat["variance_first"]:.4g} '
             f'[{stat["ci95_first"][0]:.4g}, {stat["ci95_first"][1]:.4g}] and '
             f'{stat["variance_second"]:.4g} [{stat["ci95_second"][0]:.4g}, '
-            f'{stat["ci95_second"][1]:.4g}], have disjoint 95% intervals',
+            f'{stat["ci95_second"][1]:.4g}], have disjoint 95% intervals and differ by a '
+            f'factor {ratio:.3g} > {max_variance_ratio:g}',
             {**details, 'stationarity': stat})
     kern = celerite_term(D, mu, lam)
     ones = np.ones(record.n)
