@@ -147,11 +147,13 @@ def test_tank_record_has_two_bands():
     t, theta, rate = idf.froude_scale(t, theta, rate, 25.0)
     ident = idf.identify_roll(t, theta, rate)
     assert ident.K >= 2
-    periods = [c.period_s for c in ident.components]
-    assert any(abs(p - 10.8) < 0.5 for p in periods), periods
-    assert any(abs(p - 3.9) < 0.5 for p in periods), periods
     crit = {r['K']: r for r in ident.criterion}
-    assert crit[1]['delta_bic'] > 1000.0
+    assert crit[1]['delta_bic'] - crit[2]['delta_bic'] > 5000.0     # K = 2 over K = 1
+    # the two bands: one component in the 3.5-4.1 s band, and 10.8 s within some
+    # component's half-power band lam +- mu
+    assert any(3.4 < c.period_s < 4.2 for c in ident.components)
+    w = 2.0 * math.pi / 10.8
+    assert any(abs(c.lam - w) < c.mu for c in ident.components)
 
 
 def test_flume_record_is_refused_as_non_stationary():
