@@ -725,6 +725,8 @@ def configure(p):
                    help='also copy the roll topics into OUT_BAG')
     p.add_argument('--chunk-s', type=float, default=1.0, metavar='SECONDS',
                    help='log time spanned by a chunk of OUT_BAG (default 1)')
+    p.add_argument('--report', action='store_true', help='also write the report of '
+                   'OUT_BAG into OUT_BAG_report (gyro-errors report)')
     p.add_argument('--json', action='store_true', help='one JSON object on stdout')
 
 
@@ -778,6 +780,11 @@ def run(args):
         print(json.dumps(_jsonable(doc), allow_nan=False))
     else:
         print(_table(result))
+    if getattr(args, 'report', False):
+        from .report import report_after_run
+
+        report_after_run(args.out, None, sys.stderr if args.json else sys.stdout,
+                         args.param_file, None if args.copy_input else args.bag)
     return 0
 
 

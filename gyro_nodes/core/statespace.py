@@ -138,17 +138,19 @@ class InputDerivativeSystem:
 
     def frequency_response(self, w):
         """Complex response of every output to ``r = exp(j w t)``; shape ``(len(w), p)``."""
-        w = np.atleast_1d(np.asarray(w, dtype=float))
+        w = np.atleast_1d(np.asarray(w, dtype=float)).reshape(-1)
         n = self.order
-        out = np.empty((w.size, self.n_outputs), dtype=complex)
         powers = np.arange(max(self.B.shape[1], self.D.shape[1]))
-        for k, wk in enumerate(w):
-            s = 1j * wk
-            sp = s ** powers
-            bu = self.B @ sp[: self.B.shape[1]]
-            x = np.linalg.solve(s * np.eye(n) - self.A, bu) if n else np.zeros(0)
-            out[k] = self.C @ x + self.D @ sp[: self.D.shape[1]]
-        return out
+        s = 1j * w
+        sp = s[:, None] ** powers                                   # (K, m)
+        direct = sp[:, : self.D.shape[1]] @ self.D.T                # (K, p)
+        if not n:
+            return direct.astype(complex)
+        bu = sp[:, : self.B.shape[1]] @ self.B.T                    # (K, n)
+        # one LU per frequency, all frequencies in one batched call
+        M = s[:, None, None] * np.eye(n) - self.A
+        x = np.linalg.solve(M, bu[:, :, None])[:, :, 0]
+        return x @ self.C.T + direct
 
     def poles(self):
         return np.linalg.eigvals(self.A)

@@ -141,6 +141,12 @@ def configure(parser):
         'the rolls, the instrument outputs, its statistics and /diagnostics (its bag_path)',
     )
     parser.add_argument(
+        '--report',
+        action='store_true',
+        help='after the run, write the report of the bag into BAG_DIR_report '
+        '(gyro-errors report; needs --out)',
+    )
+    parser.add_argument(
         '--realtime',
         action='store_true',
         help='run the roll in real time (wall clock) instead of as fast as '
@@ -302,6 +308,10 @@ def run_demo(args):
     print('\n'.join(_table(summaries)))
     if recorded is not None:
         print(f'\nbag: {args.out} ({recorded.message_count} messages)')
+        if getattr(args, 'report', False):
+            from ..report import report_after_run
+
+            report_after_run(args.out, _instrument_params(args), sys.stdout)
     bad = [
         n
         for n, d in summaries.items()
@@ -310,6 +320,15 @@ def run_demo(args):
         and not d['ci95_variance_low'] <= d['theory_variance'] <= d['ci95_variance_high']
     ]
     return 1 if bad else 0
+
+
+def _instrument_params(args):
+    """``{'<ns>/<model>': params}`` of the demo's instruments (the bag has none)."""
+    return {
+        f'{s.namespace}/{s.kind}': dict(s.params)
+        for s in demo_specs(args.rate, args.seed, args.duration)
+        if s.kind not in ('roll_generator', 'error_estimator')
+    }
 
 
 def main(argv=None):

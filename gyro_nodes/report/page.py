@@ -1,0 +1,309 @@
+"""The report: figures and verdict of one input, written as one self-contained HTML page.
+
+:func:`build_report` turns a :class:`~gyro_nodes.report.data.ReportData` into a
+:class:`Report` (the verdict rows, the figures, the notes); :func:`write_report` writes
+``DIR/index.html`` (every figure embedded as a base64 PNG ``data:`` URI, the style inline, no
+script, nothing fetched: it opens from the file system) and each figure as ``DIR/<key>.png``
+beside it; :func:`make_report` does both from a path.
+
+The page is assembled with :mod:`html` escaping by hand rather than by a template engine:
+it is one fixed layout of a few sections, and a dependency for it would buy nothing.
+"""
+
+import base64
+import html
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+from . import figures as F
+from . import model as M
+from .data import load_input
+
+__all__ = ['Report', 'VerdictRow', 'build_report', 'write_report', 'make_report', 'LEVELS']
+
+LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+
+
+@dataclass
+class VerdictRow:
+    """One channel of the verdict table."""
+
+    name: str
+    samples: int
+    std: float
+    ci_low: float
+    ci_high: float
+    theory: float
+    predicted: float
+    ratio: float
+    level: str
+    verdict: str
+    inside: object            # True, False or None (no interval or no theory)
+    unit: str = ''
+
+    def as_dict(self):
+        d = dict(self.__dict__)
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
+
+
+@dataclass
+class Report:
+    """What :func:`build_report` computed."""
+
+    source: str
+    kind: str
+    verdict: list = field(default_factory=list)
+    figures: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    seconds: float = 0.0
+    files: list = field(default_factory=list)
+
+    def as_dict(self):
+        return {'source': self.source, 'kind': self.kind,
+                'verdict': [r.as_dict() for r in self.verdict],
+                'figures': [{'key': f.key, 'title': f.title, 'file': f'{f.key}.png',
+                             'numbers': dict(f.numbers), 'notes': f.notes}
+                            for f in self.figures],
+                'notes': self.notes, 'seconds': self.seconds, 'files': self.files}
+
+
+def _num(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _verdict(ch, status, predicted):
+    unit = M.channel_unit(ch.model, ch.channel)
+    n = ch.last('samples')
+    std, th = ch.last('std'), ch.last('theory_std')
+    lo, hi = ch.last('ci95_variance_low'), ch.last('ci95_variance_high')
+    lo_s = math.sqrt(max(lo, 0.0)) if math.isfinite(lo) else math.nan
+    hi_s = math.sqrt(hi) if math.isfinite(hi) else math.nan
+    level = ch.last('level')
+    level = LEVELS.get(int(level), '?') if math.isfinite(level) else 'STALE'
+    inside = None
+    if not math.isfinite(n) or n == 0:
+        text = 'no accepted sample: nothing to judge'
+        rej = ch.last('rejected')
+        if math.isfinite(rej) and rej > 0:
+            text = f'no accepted sample ({int(rej)} rejected): nothing to judge'
+    elif not math.isfinite(th):
+        why = status.get('message', '') if status else ''
+        text = 'no theory for this channel' + (f' ({why})' if why else '')
+    elif not math.isfinite(lo_s):
+        b_s, b = _num(status.get('batch_s')), _num(status.get('batches'))
+        text = 'no 95% interval yet'
+        if math.isfinite(b_s):
+            text += f' (needs 10 batches of {b_s:.0f} s, has {int(b) if math.isfinite(b) else 0})'
+    else:
+        inside = bool(lo_s <= th <= hi_s)
+        text = (f'theory {th:.4g} {unit} is {"inside" if inside else "OUTSIDE"} the 95% '
+                f'interval [{lo_s:.4g}, {hi_s:.4g}] {unit}')
+    tm = ch.last('theory_mean')
+    if math.isfinite(tm) and tm != 0.0 and math.isfinite(n) and n > 0:
+        m = ch.last('mean')
+        mlo, mhi = _num(status.get('ci95_mean_low')), _num(status.get('ci95_mean_high'))
+        text += f'; mean {m:.4g} {unit} against the theory mean {tm:.4g} {unit}'
+        if math.isfinite(mlo) and math.isfinite(mhi):
+            text += (f' ({"inside" if mlo <= tm <= mhi else "OUTSIDE"} its interval '
+                     f'[{mlo:.4g}, {mhi:.4g}])')
+    pred = predicted if predicted is not None else math.nan
+    return VerdictRow(ch.name, int(n) if math.isfinite(n) else 0, std, lo_s, hi_s, th, pred,
+                      ch.last('std_ratio'), level, text, inside, unit)
+
+
+def _predicted_std(ident, ins, channel):
+    """The std of a channel under the identified roll (None without an identification)."""
+    if ident is None or ins is None or ins.inst is None:
+        return None
+    roll = getattr(ident, 'roll', None)
+    if roll is None:
+        return None
+    from ..pipeline import channel_theory
+
+    try:
+        return channel_theory(roll, ins.inst)[channel]['std']
+    except Exception:  # noqa: BLE001 - a model the identified roll cannot drive: no number
+        return None
+
+
+def build_report(data, param_file=None, overrides=None, design_limit=None):
+    """The verdict and the figures of ``data``.
+
+    Parameters
+    ----------
+    data : ReportData
+    param_file : str or ParamFile, optional
+        Instrument parameters (a ROS 2 parameter file, as ``replay --param-file``).
+    overrides : dict, optional
+        ``{'<ns>/<model>': {name: value}}``: the parameters of the run (the demo's).
+    design_limit : float, optional
+        Limit on the gyrotachometer error std for the design figure (rad/s); default the
+        estimator's ``error_std`` for that channel, else :data:`model.DESIGN_LIMIT_DEFAULT`.
+    """
+    t0 = time.perf_counter()
+    rep = Report(data.source, data.kind, notes=list(data.notes))
+    idents = {}
+    for ns, ship in data.ships.items():
+        ident, note = M.identify_ship(ship)
+        idents[ns] = ident
+        rep.figures.append(F.roll_figure(ship, ident, note))
+    instruments = M.build_instruments(data, param_file, overrides)
+    for ins in instruments.values():
+        rep.notes += ins.notes
+    for name, ch in data.channels.items():
+        key = f'{ch.ns}/{ch.model}'.strip('/')
+        ins = instruments.get(key)
+        pred = _predicted_std(idents.get(ch.ns), ins, ch.channel)
+        rep.verdict.append(_verdict(ch, data.status.get(name, {}), pred))
+        rep.figures.append(F.channel_figure(ch, ins, pred))
+    for ins in instruments.values():
+        rep.figures.append(F.response_figure(ins))
+    for ins in instruments.values():
+        if ins.model == 'gyrocompass':
+            rep.figures.append(F.compass_figure(ins))
+    for ins in instruments.values():
+        if ins.model == 'gyrotachometer' and ins.inst is not None:
+            limit = design_limit
+            if limit is None:
+                limit = _num(data.status.get(f'{ins.label}/error', {}).get('error_std'))
+                limit = limit if math.isfinite(limit) and limit > 0 else M.DESIGN_LIMIT_DEFAULT
+            rep.figures.append(F.design_figure(ins, limit))
+    if data.kind == 'suite':
+        rep.figures.append(F.health_figure(data.health))
+    if data.kind == 'empty':
+        rep.notes.append('nothing to draw: the input has no roll samples and no estimator '
+                         'statistics')
+    for f in rep.figures:
+        rep.notes += [n for n in f.notes if n not in rep.notes]
+    rep.seconds = time.perf_counter() - t0
+    return rep
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;margin:1.5em;color:#222;
+max-width:1500px}
+h1{font-size:1.5em;margin-bottom:.2em}h2{font-size:1.2em;margin-top:1.6em;
+border-bottom:1px solid #ccc}
+table{border-collapse:collapse;font-size:.9em}td,th{border:1px solid #ccc;padding:.2em .5em;
+text-align:left;vertical-align:top}th{background:#f2f2f2}
+td.num{text-align:right;font-variant-numeric:tabular-nums}
+.fig{display:flex;flex-wrap:wrap;gap:1em;align-items:flex-start;margin:.8em 0}
+.fig img{max-width:100%;border:1px solid #ddd}
+.ok{color:#1a7f37}.bad{color:#b42318;font-weight:bold}.none{color:#666}
+.notes li{margin:.2em 0}.meta{color:#555;font-size:.9em}
+"""
+
+
+def _cell(x, unit=''):
+    return html.escape(F.fmt(x, 4, unit))
+
+
+def _verdict_html(rows):
+    if not rows:
+        return '<p>No estimator statistics in this input: no verdict.</p>'
+    head = ('channel', 'samples', 'std', 'std 95% interval', 'theory std', 'predicted std',
+            'std / theory', 'level')
+    out = ['<table id="verdict"><tr>' + ''.join(f'<th>{h}</th>' for h in head) + '</tr>']
+    for r in rows:
+        ci = '-' if not math.isfinite(r.ci_low) else \
+            f'[{r.ci_low:.4g}, {r.ci_high:.4g}] {r.unit}'
+        out.append(
+            f'<tr><td>{html.escape(r.name)}</td><td class="num">{r.samples}</td>'
+            f'<td class="num">{_cell(r.std, r.unit)}</td><td class="num">{html.escape(ci)}</td>'
+            f'<td class="num">{_cell(r.theory, r.unit)}</td>'
+            f'<td class="num">{_cell(r.predicted, r.unit)}</td>'
+            f'<td class="num">{_cell(r.ratio)}</td><td>{html.escape(r.level)}</td></tr>')
+    out.append('</table><ul id="verdict-lines">')
+    for r in rows:
+        cls = 'none' if r.inside is None else ('ok' if r.inside else 'bad')
+        out.append(f'<li class="{cls}"><b>{html.escape(r.name)}</b>: '
+                   f'{html.escape(r.verdict)}</li>')
+    out.append('</ul>')
+    return '\n'.join(out)
+
+
+def _section(kind):
+    return {'roll': 'Roll', 'channel': 'Error channels', 'response': 'Frequency responses',
+            'compass': 'Gyrocompass', 'design': 'Gyrotachometer design',
+            'health': 'Health'}.get(kind, kind)
+
+
+def _page(rep, pngs):
+    parts = ['<!DOCTYPE html>', '<html lang="en"><head><meta charset="utf-8">',
+             f'<title>gyro_nodes report: {html.escape(os.path.basename(rep.source))}</title>',
+             f'<style>{_CSS}</style></head><body>',
+             f'<h1>Dynamic errors: report of {html.escape(rep.source)}</h1>',
+             f'<p class="meta">input: {html.escape(rep.kind)}; made by gyro-errors report on '
+             f'{time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}; '
+             f'{len(rep.figures)} figures</p>',
+             '<h2>Verdict</h2>', _verdict_html(rep.verdict)]
+    if rep.notes:
+        parts.append('<h2>Notes</h2><ul class="notes">')
+        parts += [f'<li>{html.escape(n)}</li>' for n in rep.notes]
+        parts.append('</ul>')
+    current = None
+    for f in rep.figures:
+        kind = f.key.split('_', 1)[0]
+        if kind != current:
+            parts.append(f'<h2>{_section(kind)}</h2>')
+            current = kind
+        b64 = base64.b64encode(pngs[f.key]).decode('ascii')
+        rows = ''.join(f'<tr><td>{html.escape(k)}</td><td class="num">{html.escape(v)}</td>'
+                       f'</tr>' for k, v in f.numbers)
+        parts.append(f'<div class="fig" id="{html.escape(f.key)}">'
+                     f'<img src="data:image/png;base64,{b64}" alt="{html.escape(f.title)}">'
+                     f'<table><tr><th colspan="2">{html.escape(f.title)}</th></tr>{rows}'
+                     '</table></div>')
+    parts.append('</body></html>')
+    return '\n'.join(parts)
+
+
+def write_report(rep, out_dir):
+    """Write ``out_dir/index.html`` and every figure's PNG; returns the page's path."""
+    os.makedirs(out_dir, exist_ok=True)
+    pngs = {}
+    for f in rep.figures:
+        pngs[f.key] = F.png_bytes(f.fig)
+        path = os.path.join(out_dir, f'{f.key}.png')
+        with open(path, 'wb') as fh:
+            fh.write(pngs[f.key])
+        rep.files.append(path)
+    page = os.path.join(out_dir, 'index.html')
+    with open(page, 'w', encoding='utf-8') as fh:
+        fh.write(_page(rep, pngs))
+    rep.files.insert(0, page)
+    return page
+
+
+def make_report(source, out_dir, param_file=None, overrides=None, design_limit=None,
+                roll_from=None):
+    """Read ``source``, build its report and write it into ``out_dir``; returns the Report.
+
+    ``roll_from``: another input (the bag a replay read) whose rolls stand in for those
+    missing from ``source`` (a replay's output holds no roll unless ``--copy-input``).
+    """
+    t0 = time.perf_counter()
+    data = load_input(source)
+    if roll_from is not None:
+        extra = load_input(roll_from)
+        for ns, ship in extra.ships.items():
+            if ns not in data.ships:
+                ship.notes.append(f'roll read from {roll_from}')
+                data.ships[ns] = ship
+        data.notes = [n for n in data.notes if not n.startswith('the bag has no roll')]
+    rep = build_report(data, param_file, overrides, design_limit)
+    write_report(rep, out_dir)
+    rep.seconds = time.perf_counter() - t0
+    return rep
+
+
+def report_json(rep):
+    """The report as one JSON text (no nan)."""
+    return json.dumps(rep.as_dict(), allow_nan=False)
