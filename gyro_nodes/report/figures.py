@@ -213,6 +213,7 @@ def roll_figure(ship, ident=None, ident_note=''):
         why = f'{n} samples: too few for a spectrum (need {M.MIN_SPECTRUM_SAMPLES})'
         _empty(a2, why)
         _empty(a3, why)
+        notes.append(f'roll of {name}: {why} or a correlation function')
     return Figure(f'roll_{_slug(ship.ns)}', title, fig, numbers, notes)
 
 
@@ -359,7 +360,10 @@ def channel_figure(ch, ins=None, predicted_std=None):
             a3.set_ylim(pos.min() * 0.3, pos.max() * 5)
         a3.legend(loc='lower left', fontsize=8)
     else:
-        _empty(a3, 'too few output samples for a spectrum')
+        why = (f'{vf.size} output samples: too few for a spectrum (need '
+               f'{M.MIN_SPECTRUM_SAMPLES})')
+        _empty(a3, why)
+        notes.append(f'{ch.name}: {why}')
     return Figure(f'channel_{_slug(ch.name)}', title, fig, numbers, notes)
 
 

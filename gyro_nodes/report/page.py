@@ -257,6 +257,7 @@ def _page(rep, pngs):
         b64 = base64.b64encode(pngs[f.key]).decode('ascii')
         rows = ''.join(f'<tr><td>{html.escape(k)}</td><td class="num">{html.escape(v)}</td>'
                        f'</tr>' for k, v in f.numbers)
+        rows += ''.join(f'<tr><td>note</td><td>{html.escape(n)}</td></tr>' for n in f.notes)
         parts.append(f'<div class="fig" id="{html.escape(f.key)}">'
                      f'<img src="data:image/png;base64,{b64}" alt="{html.escape(f.title)}">'
                      f'<table><tr><th colspan="2">{html.escape(f.title)}</th></tr>{rows}'
