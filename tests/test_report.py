@@ -328,8 +328,15 @@ def test_health_figure_counts_are_the_diagnostics(angle):
 # ------------------------------------------------------------------------------------------
 def _rejections_bag(path, n=200):
     """An estimator bag of one instrument whose every output sample is NaN."""
-    from gyro_nodes.replay import _DIAGNOSTICS, _JOINT_STATE, _QOS_DATA, _QOS_DEFAULT, _STATS
-    from gyro_nodes.replay import _Output, _publish
+    from gyro_nodes.replay import (
+        _DIAGNOSTICS,
+        _JOINT_STATE,
+        _QOS_DATA,
+        _QOS_DEFAULT,
+        _STATS,
+        _Output,
+        _publish,
+    )
 
     est = EstimatorPipeline()
     inp = est.add_input('x/gyrostabilizer', '/x/gyrostabilizer')
