@@ -141,7 +141,7 @@ def test_installed_config_directory(ament_env):
 
     config = Path(get_package_share_directory(PACKAGE)) / 'config'
     assert config.is_dir()
-    for source in sorted((REPO / 'config').glob('*.yaml')):
+    for source in sorted([*(REPO / 'config').glob('*.yaml'), *(REPO / 'config').glob('*.json')]):
         installed = config / source.name
         assert installed.is_file(), f'{source.name} is not installed in {config}'
         assert installed.read_bytes() == source.read_bytes(), f'{installed} is stale'

@@ -73,6 +73,12 @@ def _line(ax, label_start):
     return lines[0]
 
 
+def gyro_csv_columns(path):
+    from gyro_nodes.report.data import read_csv_roll
+
+    return read_csv_roll(path)
+
+
 def _span(patch):
     """``(x0, x1)`` of an ``axvspan`` (a Rectangle, or a Polygon in older matplotlib)."""
     if hasattr(patch, 'get_width'):
@@ -404,7 +410,17 @@ def test_csv_record_and_cli(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc['kind'] == 'roll' and doc['verdict'] == []
     assert [f['key'] for f in doc['figures']] == ['roll_root']
-    assert doc['figures'][0]['numbers']['samples'] == '3000'
+    numbers = doc['figures'][0]['numbers']
+    assert numbers['samples'] == '3000'
+    # a roll record is identified by default: the numbers shown are the identification's
+    if M.identification_available():
+        from gyro_nodes.core.identify import identify_roll
+
+        ident = identify_roll(*gyro_csv_columns(csv))
+        c = ident.components[0]
+        assert numbers['identified components K (BIC)'] == str(ident.K)
+        lo, hi = c.ci95['lam']
+        assert numbers['component 1: lam'] == f'{c.lam:.4g} rad/s [{lo:.4g}, {hi:.4g}]'
     # refusals: one line, no traceback
     assert cli_main(['report', str(tmp_path / 'nothing'), '--out', str(tmp_path / 'o')]) == 2
     bad = tmp_path / 'bad.csv'
@@ -506,3 +522,74 @@ def test_page_in_headless_chromium(angle, tmp_path):
     assert im.shape == (2000, 1400)
     # not blank: text and figures darken a good part of the page
     assert (im < 200).mean() > 0.01 and im.std() > 10
+
+
+# ------------------------------------------------------------------------------------------
+# the identification (when gyro_nodes.core.identify is importable)
+# ------------------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.skipif(not M.identification_available(),
+                    reason='gyro_nodes.core.identify (and celerite2) not importable')
+def test_identified_roll_and_predicted_stds(tmp_path):
+    from gyro_nodes.core.identify import identify_roll, predict
+
+    data = load_input(ANGLE_BAG)
+    rep = build_report(data, DEMO_YAML, identify=True)
+    ship = data.ships['roitenberg']
+    ident = identify_roll(ship.t_s, ship.angle, ship.rate)
+    a2 = _fig(rep, 'roll_roitenberg').fig.axes[1]
+    line = _line(a2, 'identified S')
+    w = line.get_xdata()
+    np.testing.assert_allclose(line.get_ydata(), ident.roll.spectral_density(w), rtol=1e-12)
+    band = [c for c in a2.collections if c.get_label() == 'identified, 95% band'][0]
+    ys = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+    assert ys.min() < line.get_ydata().min() * 1.5 and ys.max() > line.get_ydata().max()
+    inst = make_instrument('gyrostabilizer')
+    pred = predict(ident, inst)['alpha']
+    row = {r.name: r for r in rep.verdict}['roitenberg/gyrostabilizer/alpha']
+    assert row.predicted == pred['std']
+    assert (row.predicted_low, row.predicted_high) == (pred['std_ci95_low'],
+                                                       pred['std_ci95_high'])
+    a1 = _fig(rep, 'channel_roitenberg_gyrostabilizer_alpha').fig.axes[0]
+    assert _line(a1, 'predicted').get_ydata()[0] == pred['std']
+    # the rate-form ship has no angle: said, not raised
+    rep_r = build_report(load_input(RATE_BAG), DEMO_YAML, identify=True)
+    assert any('no roll angle' in n for n in rep_r.notes)
+
+
+# ------------------------------------------------------------------------------------------
+# the Foxglove layout
+# ------------------------------------------------------------------------------------------
+def test_foxglove_layout_is_generated_and_names_real_fields():
+    from gyro_nodes.report import foxglove
+
+    path = os.path.join(REPO, 'config', 'foxglove_layout.json')
+    with open(path, encoding='utf-8') as f:
+        assert f.read() == foxglove.text(), 'run python -m gyro_nodes.report.foxglove'
+    doc = json.loads(foxglove.text())
+    tabs = doc['configById'][doc['layout']]['tabs']
+    assert [t['title'] for t in tabs][0] == 'roll'
+    labels = {}
+    topics = set()
+    for bag in (ANGLE_BAG, RATE_BAG):
+        with BagReader(bag) as r:
+            topics |= {t.name for t in r.topics()}
+            for t in r.topics():
+                if t.name.startswith('/estimator/'):
+                    m = next(r.messages([t.name]))
+                    labels[t.name] = m.data.layout.dim[0].label.split(',')
+    wanted = {'std': 'std', 'std (window)': 'window_std', '95% interval, low':
+              'ci95_variance_low', '95% interval, high': 'ci95_variance_high',
+              'theory std': 'theory_std'}
+    n_plots = 0
+    for pid, cfg in doc['configById'].items():
+        if not pid.startswith('Plot!'):
+            continue
+        n_plots += 1
+        for p in cfg['paths']:
+            topic, _, rest = p['value'].partition('.')
+            assert topic in topics, topic
+            if topic.startswith('/estimator/'):
+                index = int(rest.split('[')[1].split(']')[0])
+                assert labels[topic][index] == wanted.get(p['label'], 'std'), p
+    assert n_plots == 2 + sum(len(c) for _, _, c in foxglove.DEMO_CHANNELS)

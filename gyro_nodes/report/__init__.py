@@ -13,6 +13,7 @@ few messages), :mod:`.model` computes the estimates and the models (the science 
 Nothing here runs in a node's callback; ``gyro_nodes.core`` does not import this package.
 """
 
+import argparse
 import math
 import os
 import sys
@@ -38,6 +39,10 @@ def configure(p):
     p.add_argument('--design-limit', type=float, metavar='STD', help='limit on the '
                    "gyrotachometer error's std for the design figure, rad/s (default: the "
                    "estimator's error_std for it, else 4e-4)")
+    p.add_argument('--identify', action=argparse.BooleanOptionalAction, default=None,
+                   help='identify the roll (gyro_nodes.core.identify): its spectrum with a '
+                   '95%% band, and the predicted std of every channel (default: for a roll '
+                   'record, not for a bag of the suite, where it costs about 10 s a ship)')
     p.add_argument('--json', action='store_true',
                    help='one JSON object on stdout (verdict, figures, notes, files)')
 
@@ -64,7 +69,8 @@ def run(args):
 
         raise ParameterError('design-limit', limit, 'must be a finite number > 0 (rad/s)')
     try:
-        rep = make_report(args.input, args.out, args.param_file, None, limit)
+        rep = make_report(args.input, args.out, args.param_file, None, limit,
+                          identify=args.identify)
     except BagCorruptError as exc:
         print(f'gyro-errors: {exc}', file=sys.stderr)
         return 3

@@ -190,9 +190,9 @@ class ReportData:
 def read_csv_roll(path):
     """Read a CSV roll record ``t_s,roll_rad[,roll_rate_rad_s]`` (header line required).
 
-    Uses the identification's reader (:mod:`gyro_nodes.core.identify`) when it is there, so
-    that the report accepts what ``identify`` accepts; otherwise numpy's text reader on the
-    same header (a few lines: the format is three named float columns).
+    Uses the identification's reader (:func:`gyro_nodes.identify_cli.read_csv`) when it is
+    there, so that the report accepts what ``identify`` accepts; otherwise numpy's text
+    reader on the same header (a few lines: the format is three named float columns).
 
     Returns
     -------
@@ -226,14 +226,10 @@ def read_csv_roll(path):
 
 def _identify_csv_reader():
     try:
-        from ..core import identify
+        from ..identify_cli import read_csv
     except ImportError:
         return None
-    for name in ('read_roll_csv', 'read_csv', 'load_csv', 'read_record'):
-        f = getattr(identify, name, None)
-        if callable(f):
-            return f
-    return None
+    return read_csv
 
 
 def _record_arrays(rec):

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import ParameterError
 from . import model as M
 
 __all__ = ['Figure', 'roll_figure', 'channel_figure', 'response_figure', 'compass_figure',
@@ -198,12 +197,9 @@ def roll_figure(ship, ident=None, ident_note=''):
         a3.plot(tau, K, color=DATA, lw=1, label='estimate (biased)')
         if roll is not None and roll.is_random:
             a3.plot(tau, roll.correlation(tau), color=THEORY, lw=1.5, label='declared K(τ)')
-        if ident is not None and getattr(ident, 'roll', None) is not None:
-            try:
-                a3.plot(tau, ident.roll.correlation(tau), color=IDENT, lw=1.2, ls='--',
-                        label='identified K(τ)')
-            except (AttributeError, ParameterError):
-                pass
+        if ident is not None:
+            a3.plot(tau, ident.roll.correlation(tau), color=IDENT, lw=1.2, ls='--',
+                    label='identified K(τ)')
         a3.axhline(0, color='0.5', lw=0.6)
         a3.set_xlabel('lag τ (s)')
         a3.set_ylabel(f'K(τ) ({unit}²)')
@@ -217,34 +213,42 @@ def roll_figure(ship, ident=None, ident_note=''):
     return Figure(f'roll_{_slug(ship.ns)}', title, fig, numbers, notes)
 
 
+def _ci(pair, digits=4):
+    if not pair or pair[0] is None:
+        return ''
+    return f' [{pair[0]:.{digits}g}, {pair[1]:.{digits}g}]'
+
+
 def _ident_numbers(ident, unit):
-    out = [('identified', 'yes')]
-    roll = getattr(ident, 'roll', None)
-    if roll is not None and getattr(roll, 'is_random', False):
-        try:
-            out.append(('identified variance', fmt(float(roll.variance), 4, f'({unit})²')))
-        except (TypeError, ValueError, AttributeError):
-            pass
-    crit = getattr(ident, 'criterion', None)
-    if crit is not None:
-        out.append(('criterion', str(crit) if not isinstance(crit, float) else fmt(crit)))
+    """The identification's numbers: K by BIC, variance, each component, with intervals."""
+    out = [('identified components K (BIC)', str(ident.K)),
+           ('identified variance', fmt(ident.variance, 4, f'{unit}²')
+            + _ci(ident.variance_ci95))]
+    for i, c in enumerate(ident.components):
+        ci = c.ci95 or {}
+        out += [(f'component {i + 1}: variance', fmt(c.variance, 4, f'{unit}²')
+                 + _ci(ci.get('variance'))),
+                (f'component {i + 1}: mu', fmt(c.mu, 4, '1/s') + _ci(ci.get('mu'))),
+                (f'component {i + 1}: lam', fmt(c.lam, 4, 'rad/s') + _ci(ci.get('lam'))),
+                (f'component {i + 1}: period', fmt(c.period_s, 4, 's')
+                 + _ci(ci.get('period_s')))]
+    out.append(('measurement noise variance', fmt(ident.noise_variance, 3, f'{unit}²')))
+    out.append(('mean offset removed', fmt(ident.mean_offset, 4, unit)))
+    others = [r for r in ident.criterion if r.get('K') != ident.K and
+              r.get('delta_bic') is not None]
+    if others:
+        out.append(('BIC against the others', ', '.join(
+            f'K={r["K"]}: +{r["delta_bic"]:.1f}' for r in others)))
     return out
 
 
 def _plot_ident_density(ax, ident, w):
-    roll = getattr(ident, 'roll', None)
-    if roll is None:
-        return
-    S = roll.spectral_density(w)
-    ax.semilogy(w, S, color=IDENT, lw=1.2, ls='--', label='identified S(ω)')
-    band = getattr(ident, 'spectral_density_band', None)
-    if callable(band):
-        try:
-            lo, hi = band(w)
-            ax.fill_between(w, lo, hi, color=IDENT, alpha=0.2, lw=0,
-                            label='identified, 95% band')
-        except Exception:  # noqa: BLE001 - the band is optional
-            pass
+    S = ident.roll.spectral_density(w)
+    ax.semilogy(w, S, color=IDENT, lw=1.2, ls='--', label=f'identified S(ω), K = {ident.K}')
+    band = M.identified_band(ident, w)
+    if band is not None:
+        ax.fill_between(w, band[0], band[1], color=IDENT, alpha=0.25, lw=0,
+                        label='identified, 95% band')
 
 
 def _slug(text):
@@ -254,8 +258,15 @@ def _slug(text):
 # ------------------------------------------------------------------------------------------
 # 2. channels
 # ------------------------------------------------------------------------------------------
-def channel_figure(ch, ins=None, predicted_std=None):
-    """One error channel: running std with its interval, histogram, spectral density."""
+def channel_figure(ch, ins=None, predicted=None):
+    """One error channel: running std with its interval, histogram, spectral density.
+
+    ``predicted``: the channel's row of :func:`gyro_nodes.core.identify.predict` (``std``
+    and its 95% interval under the identified roll), or None.
+    """
+    predicted = predicted or {}
+    predicted_std = predicted.get('std')
+    p_lo, p_hi = predicted.get('std_ci95_low'), predicted.get('std_ci95_high')
     unit = M.channel_unit(ch.model, ch.channel)
     fig, (a1, a2, a3) = _new()
     title = f'{ch.name}: running std, distribution and spectrum'
@@ -272,7 +283,8 @@ def channel_figure(ch, ins=None, predicted_std=None):
                 ('std', fmt(ch.last('std'), 4, unit)),
                 ('std 95% interval', _interval(ch)),
                 ('theory std', fmt(th, 4, unit)),
-                ('predicted std', fmt(predicted_std, 4, unit)),
+                ('predicted std (identified roll)', fmt(predicted_std, 4, unit)
+                 + (f' [{p_lo:.4g}, {p_hi:.4g}]' if p_lo is not None else '')),
                 ('std / theory', fmt(ch.last('std_ratio'), 4)),
                 ('mean', fmt(ch.last('mean'), 4, unit)),
                 ('theory mean', fmt(ch.last('theory_mean'), 4, unit))]
@@ -295,13 +307,14 @@ def channel_figure(ch, ins=None, predicted_std=None):
         if predicted_std is not None and math.isfinite(predicted_std):
             a1.axhline(predicted_std, color=IDENT, lw=1.3, ls=':',
                        label=f'predicted {predicted_std:.4g} {unit}')
+            if p_lo is not None and p_hi is not None:
+                a1.axhspan(p_lo, p_hi, color=IDENT, alpha=0.12, lw=0,
+                           label='predicted, 95% interval')
         a1.set_xlabel('time (s)')
         a1.set_ylabel(f'std ({unit})')
         a1.set_title('running std, 95% interval', fontsize=10)
         a1.legend(loc='lower right', fontsize=8)
-        top = np.nanmax(np.concatenate([std[good], hi[np.isfinite(hi)], [th] if
-                                        math.isfinite(th) else []]))
-        a1.set_ylim(0, 1.15 * top)
+        a1.set_ylim(*_std_limits(t, std, lo, hi, [th, predicted_std, p_lo, p_hi]))
         if band.any() and math.isfinite(th):
             inside = lo[band][-1] <= th <= hi[band][-1]
             numbers.append(('theory inside the interval', 'yes' if inside else 'NO'))
@@ -365,6 +378,21 @@ def channel_figure(ch, ins=None, predicted_std=None):
         _empty(a3, why)
         notes.append(f'{ch.name}: {why}')
     return Figure(f'channel_{_slug(ch.name)}', title, fig, numbers, notes)
+
+
+def _std_limits(t, std, lo, hi, lines):
+    """y-range of the running std: what it does after the first 5 % of the run (its
+    start-up is off scale), its interval and the theory lines, with a margin."""
+    span = t[-1] - t[0] if t.size else 0.0
+    late = t >= t[0] + 0.05 * span if t.size else np.zeros(0, bool)
+    vals = np.concatenate([std[late], lo[late], hi[late],
+                           [v for v in lines if v is not None]])
+    vals = vals[np.isfinite(vals)]
+    if not vals.size:
+        return 0.0, 1.0
+    a, b = float(vals.min()), float(vals.max())
+    pad = 0.15 * (b - a) if b > a else 0.1 * abs(b) or 1.0
+    return max(0.0, a - pad), b + pad
 
 
 def _normal(x, m, s):

@@ -22,7 +22,8 @@ from ..core.errors import InfiniteVarianceError, ParameterError
 
 __all__ = ['CHANNEL_UNITS', 'channel_unit', 'roll_unit', 'welch_density',
            'correlation_estimate', 'uniform', 'Instrument', 'build_instruments',
-           'output_spectrum', 'roll_band', 'identify_ship', 'PRINTED_I4', 'design_curve',
+           'output_spectrum', 'roll_band', 'identify_ship', 'identification_available',
+           'identified_predictions', 'identified_band', 'PRINTED_I4', 'design_curve',
            'DESIGN_LIMIT_DEFAULT']
 
 #: Physical units of every channel of MODELS.md section 4.
@@ -293,29 +294,85 @@ def output_spectrum(ins, channel, w):
 # ------------------------------------------------------------------------------------------
 # identification (gyro_nodes.core.identify, when installed)
 # ------------------------------------------------------------------------------------------
-def identify_ship(ship):
-    """The identification of a ship's roll, or None; ``(ident, note)``.
+def identification_available():
+    """Whether :mod:`gyro_nodes.core.identify` (and its celerite2) can be imported."""
+    try:
+        from ..core import identify  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
-    ``ident`` is what :func:`gyro_nodes.core.identify.identify_roll` returns (with ``.roll``,
-    a :class:`~gyro_nodes.core.roll.RollProcess`). Without that module: ``(None, '')``.
+
+def identify_ship(ship):
+    """The identification of a ship's roll: ``(ident, note)``.
+
+    ``ident`` is what :func:`gyro_nodes.core.identify.identify_roll` returns (``.roll`` a
+    :class:`~gyro_nodes.core.roll.RollProcess`, ``.components`` with their intervals), or
+    None with a note saying why (the module is not installed, the record has no angle, the
+    identification refused it).
     """
     try:
-        from ..core import identify
-    except ImportError:
-        return None, ''
-    fn = getattr(identify, 'identify_roll', None)
-    if fn is None or ship.t_s is None or ship.t_s.size < MIN_SPECTRUM_SAMPLES:
-        return None, ''
+        from ..core.identify import identify_roll
+    except ImportError as e:
+        return None, f'no identification: gyro_nodes.core.identify is not importable ({e})'
     angle = ship.angle
-    rate = ship.rate
+    if ship.t_s is None or angle is None or not np.isfinite(angle).any():
+        return None, 'no identification: the record has no roll angle (the rate form)'
     try:
-        if ship.base == 'rate' or angle is None or np.isnan(angle).all():
-            return None, 'identification: the record has no roll angle (rate form)'
-        ok = np.isfinite(angle)
-        r = rate[ok] if rate is not None and np.isfinite(rate[ok]).all() else None
-        return fn(ship.t_s[ok], angle[ok], rate=r), ''
+        return identify_roll(ship.t_s, angle, ship.rate), ''
     except Exception as e:  # noqa: BLE001 - the identification's refusal is a note
-        return None, f'identification refused the record: {type(e).__name__}: {e}'
+        return None, f'identification refused the record: {" ".join(str(e).split())}'
+
+
+def identified_predictions(ident, ins):
+    """:func:`gyro_nodes.core.identify.predict` for an instrument (None where undefined)."""
+    if ident is None or ins is None or ins.inst is None:
+        return None
+    from ..core.identify import predict
+
+    try:
+        return predict(ident, ins.inst)
+    except Exception:  # noqa: BLE001 - a model the identified roll cannot drive: no number
+        return None
+
+
+#: Parameter draws of the identified spectrum's band.
+BAND_DRAWS = 200
+
+
+def identified_band(ident, w, tau=None, draws=BAND_DRAWS, seed=0):
+    """Pointwise 95% bands of the identified ``S(w)`` (and ``K(tau)``).
+
+    The log-parameters of the components are drawn from the normal of the observed-
+    information covariance (:attr:`Identification.covariance`, the intervals of the
+    identification), and each draw's spectrum computed by the core's roll model; the band
+    is the 2.5 and 97.5 percentiles at each ``w``. Returns ``(S_lo, S_hi, K_lo, K_hi)``
+    (the last two None without ``tau``), or None without a covariance.
+    """
+    from ..core.roll import RollProcess
+
+    cov = getattr(ident, 'covariance', None)
+    if cov is None:
+        return None
+    K = int(ident.K)
+    p = 3 * K
+    x0 = np.asarray(ident.log_params, dtype=float)[:p]
+    rng = np.random.default_rng(seed)
+    X = rng.multivariate_normal(x0, np.asarray(cov)[:p, :p], size=draws)
+    S = np.zeros((draws, np.size(w)))
+    Kt = None if tau is None else np.zeros((draws, np.size(tau)))
+    for i, x in enumerate(X):
+        e = np.exp(x)
+        for D, mu, lam in zip(e[0::3], e[1::3], e[2::3]):
+            c = RollProcess.from_params(form='angle', variance=D, mu=mu, lam=lam)
+            S[i] += c.spectral_density(w)
+            if Kt is not None:
+                Kt[i] += c.correlation(tau)
+    lo, hi = np.percentile(S, [2.5, 97.5], axis=0)
+    if Kt is None:
+        return lo, hi, None, None
+    klo, khi = np.percentile(Kt, [2.5, 97.5], axis=0)
+    return lo, hi, klo, khi
 
 
 # ------------------------------------------------------------------------------------------

@@ -43,6 +43,8 @@ class VerdictRow:
     verdict: str
     inside: object            # True, False or None (no interval or no theory)
     unit: str = ''
+    predicted_low: float = math.nan
+    predicted_high: float = math.nan
 
     def as_dict(self):
         d = dict(self.__dict__)
@@ -113,27 +115,23 @@ def _verdict(ch, status, predicted):
         if math.isfinite(mlo) and math.isfinite(mhi):
             text += (f' ({"inside" if mlo <= tm <= mhi else "OUTSIDE"} its interval '
                      f'[{mlo:.4g}, {mhi:.4g}])')
-    pred = predicted if predicted is not None else math.nan
+    pred, p_lo, p_hi = math.nan, math.nan, math.nan
+    if predicted is not None and predicted.get('std') is not None:
+        pred = float(predicted['std'])
+        p_lo = _num(predicted.get('std_ci95_low'))
+        p_hi = _num(predicted.get('std_ci95_high'))
+        if math.isfinite(lo_s):
+            overlap = p_lo <= hi_s and lo_s <= p_hi if math.isfinite(p_lo) else \
+                lo_s <= pred <= hi_s
+            text += (f'; predicted (identified roll) {pred:.4g} {unit}'
+                     + (f' [{p_lo:.4g}, {p_hi:.4g}]' if math.isfinite(p_lo) else '')
+                     + (', consistent with the interval' if overlap else
+                        ', NOT consistent with the interval'))
     return VerdictRow(ch.name, int(n) if math.isfinite(n) else 0, std, lo_s, hi_s, th, pred,
-                      ch.last('std_ratio'), level, text, inside, unit)
+                      ch.last('std_ratio'), level, text, inside, unit, p_lo, p_hi)
 
 
-def _predicted_std(ident, ins, channel):
-    """The std of a channel under the identified roll (None without an identification)."""
-    if ident is None or ins is None or ins.inst is None:
-        return None
-    roll = getattr(ident, 'roll', None)
-    if roll is None:
-        return None
-    from ..pipeline import channel_theory
-
-    try:
-        return channel_theory(roll, ins.inst)[channel]['std']
-    except Exception:  # noqa: BLE001 - a model the identified roll cannot drive: no number
-        return None
-
-
-def build_report(data, param_file=None, overrides=None, design_limit=None):
+def build_report(data, param_file=None, overrides=None, design_limit=None, identify=None):
     """The verdict and the figures of ``data``.
 
     Parameters
@@ -146,21 +144,37 @@ def build_report(data, param_file=None, overrides=None, design_limit=None):
     design_limit : float, optional
         Limit on the gyrotachometer error std for the design figure (rad/s); default the
         estimator's ``error_std`` for that channel, else :data:`model.DESIGN_LIMIT_DEFAULT`.
+    identify : bool, optional
+        Identify each ship's roll (:mod:`gyro_nodes.core.identify`): its spectrum with a
+        95% band on the roll figure, and the predicted std of every channel. Default: for a
+        roll record (nothing else to show), not for a bag of the suite, whose roll law is
+        declared and where the identification (about 10 s of a core for an hour of roll)
+        would take most of the report's time.
     """
     t0 = time.perf_counter()
     rep = Report(data.source, data.kind, notes=list(data.notes))
+    if identify is None:
+        identify = data.kind == 'roll'
     idents = {}
     for ns, ship in data.ships.items():
-        ident, note = M.identify_ship(ship)
+        ident, note = M.identify_ship(ship) if identify else (None, '')
         idents[ns] = ident
         rep.figures.append(F.roll_figure(ship, ident, note))
+    if not identify and data.kind == 'suite' and data.ships:
+        rep.notes.append('the roll is not identified (the declared law is drawn): '
+                         'gyro-errors report --identify draws the identified one and the '
+                         'predicted stds')
     instruments = M.build_instruments(data, param_file, overrides)
     for ins in instruments.values():
         rep.notes += ins.notes
+    predictions = {}
     for name, ch in data.channels.items():
         key = f'{ch.ns}/{ch.model}'.strip('/')
         ins = instruments.get(key)
-        pred = _predicted_std(idents.get(ch.ns), ins, ch.channel)
+        preds = predictions.get(key)
+        if preds is None and key not in predictions:
+            preds = predictions[key] = M.identified_predictions(idents.get(ch.ns), ins)
+        pred = (preds or {}).get(ch.channel)
         rep.verdict.append(_verdict(ch, data.status.get(name, {}), pred))
         rep.figures.append(F.channel_figure(ch, ins, pred))
     for ins in instruments.values():
@@ -205,6 +219,13 @@ def _cell(x, unit=''):
     return html.escape(F.fmt(x, 4, unit))
 
 
+def _pred(r):
+    text = F.fmt(r.predicted, 4, r.unit)
+    if math.isfinite(r.predicted_low):
+        text += f' [{r.predicted_low:.4g}, {r.predicted_high:.4g}]'
+    return text
+
+
 def _verdict_html(rows):
     if not rows:
         return '<p>No estimator statistics in this input: no verdict.</p>'
@@ -218,7 +239,7 @@ def _verdict_html(rows):
             f'<tr><td>{html.escape(r.name)}</td><td class="num">{r.samples}</td>'
             f'<td class="num">{_cell(r.std, r.unit)}</td><td class="num">{html.escape(ci)}</td>'
             f'<td class="num">{_cell(r.theory, r.unit)}</td>'
-            f'<td class="num">{_cell(r.predicted, r.unit)}</td>'
+            f'<td class="num">{html.escape(_pred(r))}</td>'
             f'<td class="num">{_cell(r.ratio)}</td><td>{html.escape(r.level)}</td></tr>')
     out.append('</table><ul id="verdict-lines">')
     for r in rows:
@@ -284,7 +305,7 @@ def write_report(rep, out_dir):
 
 
 def make_report(source, out_dir, param_file=None, overrides=None, design_limit=None,
-                roll_from=None):
+                roll_from=None, identify=None):
     """Read ``source``, build its report and write it into ``out_dir``; returns the Report.
 
     ``roll_from``: another input (the bag a replay read) whose rolls stand in for those
@@ -299,7 +320,7 @@ def make_report(source, out_dir, param_file=None, overrides=None, design_limit=N
                 ship.notes.append(f'roll read from {roll_from}')
                 data.ships[ns] = ship
         data.notes = [n for n in data.notes if not n.startswith('the bag has no roll')]
-    rep = build_report(data, param_file, overrides, design_limit)
+    rep = build_report(data, param_file, overrides, design_limit, identify)
     write_report(rep, out_dir)
     rep.seconds = time.perf_counter() - t0
     return rep
