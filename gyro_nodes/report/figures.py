@@ -476,7 +476,7 @@ def _unit_ratio(u, base):
     if not u:
         return f'per {base}'
     if u == base:
-        return '1'
+        return 'dimensionless'
     if u == 'rad/s' and base == 'rad':
         return '1/s'
     if u == 'rad' and base == 'rad/s':
