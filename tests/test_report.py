@@ -593,3 +593,24 @@ def test_foxglove_layout_is_generated_and_names_real_fields():
                 index = int(rest.split('[')[1].split(']')[0])
                 assert labels[topic][index] == wanted.get(p['label'], 'std'), p
     assert n_plots == 2 + sum(len(c) for _, _, c in foxglove.DEMO_CHANNELS)
+
+
+def test_spectrum_roll(tmp_path):
+    """A sea of two components (the spectrum form): its model curves, no special case."""
+    roll = RollProcess.from_params({'form': 'spectrum', 'variance': [0.02, 0.01],
+                                    'mu': [0.1, 0.2], 'lam': [0.6, 1.2],
+                                    'noise_variance': 0.0})
+    write_roll_bag(tmp_path / 'roll', roll, 10.0, 600.0, seed=5)
+    replay_bag(tmp_path / 'roll', tmp_path / 'suite', models=['gyrostabilizer'],
+               copy_input=True)
+    rep = make_report(tmp_path / 'suite', tmp_path / 'out', identify=False)
+    f = _fig(rep, 'roll_root')
+    model = _line(f.fig.axes[1], 'declared model')
+    np.testing.assert_allclose(model.get_ydata(), roll.spectral_density(model.get_xdata()),
+                               rtol=1e-12)
+    assert _line(f.fig.axes[2], 'declared K').get_ydata()[0] == pytest.approx(0.03)
+    resp = _fig(rep, 'response_gyrostabilizer').fig.axes[0]
+    span = [p for p in resp.patches if str(p.get_label()).startswith('90% of the roll')][0]
+    b0, b1 = _span(span)
+    assert b0 < 0.6 and b1 > 1.2          # the band covers both components
+    assert 'component 2: variance, mu, lam' in dict(f.numbers)

@@ -138,7 +138,13 @@ def roll_figure(ship, ident=None, ident_note=''):
         numbers.append(('sample variance', fmt(float(np.var(x[ok])), 4, f'({unit})²')))
     if roll is not None:
         numbers.append(('declared form', roll.form))
-        if roll.is_random:
+        comps = getattr(roll, 'components', None) or ()
+        if roll.form == 'spectrum' and comps:
+            numbers.append(('declared variance', fmt(roll.variance, 4, f'({unit})²')))
+            for i, c in enumerate(comps):
+                numbers.append((f'component {i + 1}: variance, mu, lam',
+                                f'{c.variance:.4g} {unit}², {c.mu:.4g} 1/s, {c.lam:.4g} rad/s'))
+        elif roll.is_random:
             numbers += [('declared variance', fmt(roll.variance, 4, f'({unit})²')),
                         ('mu', fmt(roll.mu, 4, '1/s')), ('lam', fmt(roll.lam, 4, 'rad/s')),
                         ('nu', fmt(roll.nu, 4, 'rad/s'))]
@@ -175,7 +181,7 @@ def roll_figure(ship, ident=None, ident_note=''):
         numbers.append(('Welch resolution', fmt(2 * math.pi / (nseg * dt), 3, 'rad/s')))
         wmax = float(w[-1])
         if roll is not None and roll.is_random:
-            wmax = min(wmax, 6 * roll.nu)
+            wmax = min(wmax, 6 * M.roll_scales(roll)[2])
             a2.semilogy(w, roll.spectral_density(w), color=THEORY, lw=1.5,
                         label='declared model S(ω)')
         if ident is not None:
@@ -190,7 +196,8 @@ def roll_figure(ship, ident=None, ident_note=''):
         a2.legend(loc='upper right', fontsize=8)
 
         if roll is not None and roll.is_random:
-            max_lag = min(max(6.0 / roll.mu, 5 * 2 * math.pi / roll.lam), 0.25 * dt * xu.size)
+            mu_slow, nu_peak, _ = M.roll_scales(roll)
+            max_lag = min(max(6.0 / mu_slow, 5 * 2 * math.pi / nu_peak), 0.25 * dt * xu.size)
         else:
             max_lag = min(60.0, 0.25 * dt * xu.size)
         tau, K = M.correlation_estimate(xu, dt, max_lag)
@@ -428,8 +435,7 @@ def response_figure(ins):
                                       f'{ins.model} is not driven by the roll {ins.base}'))
         return Figure(f'response_{_slug(ins.label)}', title, fig, numbers, notes)
     nat = ins.natural_frequencies()
-    ref = [ins.roll.nu if ins.roll is not None and ins.roll.is_random else
-           (ins.roll.omega if ins.roll is not None else 1.0)]
+    ref = [M.roll_scales(ins.roll)[1]] if ins.roll is not None else [1.0]
     lo = min([*nat, *ref]) / 30.0
     hi = max([*nat, *ref]) * 30.0
     w = np.geomspace(lo, hi, 600)
@@ -455,9 +461,9 @@ def response_figure(ins):
             numbers.append(('roll band (90% of variance)', f'{b0:.4g} to {b1:.4g} rad/s'))
         else:
             ax.axvline(b0, color='tab:cyan', lw=2, label=f'roll frequency {b0:.3g} rad/s')
+        peak = M.roll_scales(ins.roll)[1]
         for j, ch in enumerate(channels):
-            g = np.abs(ins.response([ins.roll.nu if ins.roll.is_random else
-                                     ins.roll.omega])[0, j])
+            g = np.abs(ins.response([peak])[0, j])
             numbers.append((f'|H| of {ch} at the roll peak',
                             fmt(g, 4, _unit_ratio(M.channel_unit(ins.model, ch), base_unit))))
     else:

@@ -20,11 +20,12 @@ import numpy as np
 
 from ..core.errors import InfiniteVarianceError, ParameterError
 
-__all__ = ['CHANNEL_UNITS', 'channel_unit', 'roll_unit', 'welch_density',
+__all__ = ['CHANNEL_UNITS', 'channel_unit', 'roll_unit', 'density_unit', 'welch_density',
            'correlation_estimate', 'uniform', 'Instrument', 'build_instruments',
-           'output_spectrum', 'roll_band', 'identify_ship', 'identification_available',
-           'identified_predictions', 'identified_band', 'PRINTED_I4', 'design_curve',
-           'DESIGN_LIMIT_DEFAULT']
+           'output_spectrum', 'roll_band', 'roll_scales', 'identify_ship',
+           'identification_available', 'identified_predictions', 'identified_band',
+           'PRINTED_I4', 'PRINTED_I4_ROLL', 'design_curve', 'DESIGN_LIMIT_DEFAULT',
+           'MIN_SPECTRUM_SAMPLES', 'BAND_DRAWS']
 
 #: Physical units of every channel of MODELS.md section 4.
 CHANNEL_UNITS = {
@@ -146,6 +147,19 @@ def correlation_estimate(x, dt, max_lag_s):
     return dt * np.arange(lags + 1), acf
 
 
+def roll_scales(roll):
+    """``(mu_slow, nu_peak, nu_max)`` of an irregular roll: the slowest decay (1/s), the
+    frequency of its largest component and its highest frequency (rad/s). A spectrum roll
+    takes them over its components; a regular roll gives ``(0, omega, omega)``."""
+    if not roll.is_random:
+        return 0.0, roll.omega, roll.omega
+    comps = getattr(roll, 'components', None) or ()
+    if roll.form == 'spectrum' and comps:
+        peak = max(comps, key=lambda c: c.variance)
+        return min(c.mu for c in comps), peak.nu, max(c.nu for c in comps)
+    return roll.mu, roll.nu, roll.nu
+
+
 def roll_band(roll, fraction=0.9):
     """The band of angular frequencies that holds ``fraction`` of the roll's variance.
 
@@ -154,7 +168,7 @@ def roll_band(roll, fraction=0.9):
     """
     if not roll.is_random:
         return roll.omega, roll.omega
-    nu = roll.nu
+    nu = roll_scales(roll)[2]
     w = np.concatenate([np.linspace(0.0, 10 * nu, 20001), np.geomspace(10 * nu, 1e4 * nu, 4000)])
     S = roll.spectral_density(w)
     c = np.concatenate([[0.0], np.cumsum(0.5 * (S[1:] + S[:-1]) * np.diff(w))])

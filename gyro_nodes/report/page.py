@@ -208,8 +208,9 @@ border-bottom:1px solid #ccc}
 table{border-collapse:collapse;font-size:.9em}td,th{border:1px solid #ccc;padding:.2em .5em;
 text-align:left;vertical-align:top}th{background:#f2f2f2}
 td.num{text-align:right;font-variant-numeric:tabular-nums}
-.fig{display:flex;flex-wrap:wrap;gap:1em;align-items:flex-start;margin:.8em 0}
-.fig img{max-width:100%;border:1px solid #ddd}
+.fig{display:grid;grid-template-columns:minmax(0,1fr) minmax(260px,360px);gap:1em;
+align-items:start;margin:.8em 0}
+.fig img{width:100%;height:auto;border:1px solid #ddd}
 .ok{color:#1a7f37}.bad{color:#b42318;font-weight:bold}.none{color:#666}
 .notes li{margin:.2em 0}.meta{color:#555;font-size:.9em}
 """
