@@ -614,3 +614,16 @@ def test_spectrum_roll(tmp_path):
     b0, b1 = _span(span)
     assert b0 < 0.6 and b1 > 1.2          # the band covers both components
     assert 'component 2: variance, mu, lam' in dict(f.numbers)
+
+
+def test_compass_deviation_shows_its_running_mean(angle):
+    data, rep, _ = angle
+    ch = data.channels['roitenberg/gyrocompass/deviation']
+    a0 = _fig(rep, 'channel_roitenberg_gyrocompass_deviation').fig.axes[0]
+    labels, rows = _stats_by_rclpy(ANGLE_BAG, '/estimator/roitenberg/gyrocompass/deviation')
+    mean = rows[:, labels.index('mean')]
+    np.testing.assert_array_equal(_line(a0, 'running mean').get_ydata(),
+                                  mean[np.isfinite(mean)])
+    x_star = _line(a0, 'theory mean').get_ydata()[0]
+    assert x_star == ch.last('theory_mean')
+    assert x_star == pytest.approx(-0.510, abs=5e-4)           # bags/README.md: x* = -0.510

@@ -265,18 +265,28 @@ def _slug(text):
 # ------------------------------------------------------------------------------------------
 # 2. channels
 # ------------------------------------------------------------------------------------------
-def channel_figure(ch, ins=None, predicted=None):
+def channel_figure(ch, ins=None, predicted=None, status=None):
     """One error channel: running std with its interval, histogram, spectral density.
 
     ``predicted``: the channel's row of :func:`gyro_nodes.core.identify.predict` (``std``
-    and its 95% interval under the identified roll), or None.
+    and its 95% interval under the identified roll), or None. A channel whose theory mean is
+    not zero (the compass deviation's ``x*``) gets a fourth panel: its running mean against
+    the theory mean, with the last 95% interval of the mean (``status``: the channel's last
+    ``/diagnostics`` values).
     """
     predicted = predicted or {}
     predicted_std = predicted.get('std')
     p_lo, p_hi = predicted.get('std_ci95_low'), predicted.get('std_ci95_high')
     unit = M.channel_unit(ch.model, ch.channel)
-    fig, (a1, a2, a3) = _new()
-    title = f'{ch.name}: running std, distribution and spectrum'
+    tm = ch.last('theory_mean')
+    with_mean = math.isfinite(tm) and tm != 0.0 and 'mean' in ch.stats
+    if with_mean:
+        fig, (a0, a1, a2, a3) = _new(width=15.0, ncols=4)
+        _mean_panel(a0, ch, tm, unit, status or {})
+    else:
+        fig, (a1, a2, a3) = _new()
+    what = 'running mean and std' if with_mean else 'running std'
+    title = f'{ch.name}: {what}, distribution and spectrum'
     fig.suptitle(title, fontsize=12)
     numbers, notes = [], []
     st = ch.stats
@@ -385,6 +395,24 @@ def channel_figure(ch, ins=None, predicted=None):
         _empty(a3, why)
         notes.append(f'{ch.name}: {why}')
     return Figure(f'channel_{_slug(ch.name)}', title, fig, numbers, notes)
+
+
+def _mean_panel(ax, ch, tm, unit, status):
+    t, m = ch.t_s, ch.stats['mean']
+    good = np.isfinite(m)
+    ax.plot(t[good], m[good], color=DATA, lw=1.2, label='running mean (run)')
+    ax.axhline(tm, color=THEORY, lw=1.5, ls='--', label=f'theory mean {tm:.4g} {unit}')
+    try:
+        lo, hi = float(status.get('ci95_mean_low')), float(status.get('ci95_mean_high'))
+    except (TypeError, ValueError):
+        lo = hi = math.nan
+    if math.isfinite(lo) and math.isfinite(hi) and good.any():
+        ax.errorbar([t[good][-1]], [m[good][-1]], yerr=[[m[good][-1] - lo], [hi - m[good][-1]]],
+                    color=DATA, capsize=4, label='95% interval (last)')
+    ax.set_xlabel('time (s)')
+    ax.set_ylabel(f'mean ({unit})')
+    ax.set_title('running mean', fontsize=10)
+    ax.legend(loc='lower right', fontsize=8)
 
 
 def _std_limits(t, std, lo, hi, lines):

@@ -176,7 +176,7 @@ def build_report(data, param_file=None, overrides=None, design_limit=None, ident
             preds = predictions[key] = M.identified_predictions(idents.get(ch.ns), ins)
         pred = (preds or {}).get(ch.channel)
         rep.verdict.append(_verdict(ch, data.status.get(name, {}), pred))
-        rep.figures.append(F.channel_figure(ch, ins, pred))
+        rep.figures.append(F.channel_figure(ch, ins, pred, data.status.get(name)))
     for ins in instruments.values():
         rep.figures.append(F.response_figure(ins))
     for ins in instruments.values():
