@@ -627,3 +627,15 @@ def test_compass_deviation_shows_its_running_mean(angle):
     x_star = _line(a0, 'theory mean').get_ydata()[0]
     assert x_star == ch.last('theory_mean')
     assert x_star == pytest.approx(-0.510, abs=5e-4)           # bags/README.md: x* = -0.510
+
+
+def test_replay_report_option(tmp_path, capsys):
+    """``replay --report`` writes OUT_BAG_report, with the roll of the bag it read."""
+    out = tmp_path / 'rp'
+    assert cli_main(['replay', RATE_BAG, '--out', str(out), '--param-file', DEMO_YAML,
+                     '--report']) == 0
+    page = tmp_path / 'rp_report' / 'index.html'
+    assert f'report: {page}' in capsys.readouterr().out
+    text = page.read_text(encoding='utf-8')
+    assert 'id="roll_rivkin"' in text and 'id="design_rivkin_gyrotachometer"' in text
+    assert 'roll read from' in text
