@@ -288,12 +288,16 @@ def test_compass_figure_is_I4_with_the_printed_points(angle):
     k = len(Tn) // 3
     n = 2 * np.pi / Tn[k]
     assert I4[k] == pytest.approx(cf.compass_I4(0.1, 0.8, n, 0.2 * n), rel=1e-12)
-    # the printed values plotted are those of `gyro-errors reproduce`
-    printed = {r['quantity']: float(r['printed']) for r in reproduce_rows()
-               if r['quantity'].startswith('I4 (')}
-    assert sorted(printed.values()) == sorted(v for _, _, v in M.PRINTED_I4)
-    marks = [ln for ln in ax.get_lines() if ln.get_marker() == 's']
-    assert sorted(float(m.get_ydata()[0]) for m in marks) == sorted(printed.values())
+    # the printed values plotted are those `gyro-errors reproduce` checks (both columns:
+    # the compass has zeta/n = 0.2), misprints apart
+    rows = [r for r in reproduce_rows() if r['quantity'].startswith('I4 (Tn = ')]
+    printed = sorted(float(r['printed'].replace(' \\cdot 10^{', 'e').rstrip('}'))
+                     for r in rows)
+    marks = [ln for ln in ax.get_lines() if ln.get_marker() in ('s', 'x')]
+    plotted = sorted(float(y) for m in marks for y in m.get_ydata())
+    assert plotted == pytest.approx(printed, rel=1e-12)
+    for T, z, v in M.PRINTED_I4:          # the two values MODELS.md quotes, to 3 digits
+        assert min(abs(p - v) for p in plotted) <= 1e-3 * abs(v)
     this = _line(ax, 'this compass')
     assert this.get_xdata()[0] == pytest.approx(0.5)
     assert this.get_ydata()[0] == pytest.approx(2.762, abs=5e-4)     # MODELS.md 2.4

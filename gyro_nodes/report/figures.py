@@ -553,10 +553,18 @@ def compass_figure(ins):
     paper_roll = (abs(roll.mu - M.PRINTED_I4_ROLL[0]) < 1e-12
                   and abs(roll.nu - M.PRINTED_I4_ROLL[1]) < 1e-12)
     if paper_roll:
-        for k, (T, z, val) in enumerate(M.PRINTED_I4):
-            ax.plot([T], [val], 's', mfc='none', mec='k', ms=10, mew=1.5,
-                    label='printed by Roitenberg (3.21)' if k == 0 else None)
-            numbers.append((f'printed I4 at Tn = {T:g} s, ζ/n = {z:g}', fmt(val, 4, '1/s')))
+        table = [r for r in M.printed_I4() if r[1] == 0.0 or abs(r[1] - zn) < 1e-12]
+        ok = [r for r in table if not r[3]]
+        bad = [r for r in table if r[3]]
+        ax.plot([r[0] for r in ok], [r[2] for r in ok], 's', mfc='none', mec='k', ms=6,
+                mew=1.2, ls='none', label=f'printed by Roitenberg (3.21): {len(ok)} values')
+        if bad:
+            ax.plot([r[0] for r in bad], [r[2] for r in bad], 'x', color='k', ms=8, ls='none',
+                    label=f'printed, misprints ({len(bad)})')
+        numbers.append(('printed values shown', f'{len(table)} ({len(bad)} misprints)'))
+        for T, z, val, _ in table:
+            if (T, z) in ((1200.0, 0.0), (0.5, 0.2)):
+                numbers.append((f'printed I4 at Tn = {T:g} s, ζ/n = {z:g}', fmt(val, 4, '1/s')))
     else:
         notes.append('the printed points of Roitenberg are for mu = 0.1, nu = 0.8; this roll '
                      'differs, so they are not shown')

@@ -24,7 +24,7 @@ __all__ = ['CHANNEL_UNITS', 'channel_unit', 'roll_unit', 'density_unit', 'welch_
            'correlation_estimate', 'uniform', 'Instrument', 'build_instruments',
            'output_spectrum', 'roll_band', 'roll_scales', 'identify_ship',
            'identification_available', 'identified_predictions', 'identified_band',
-           'PRINTED_I4', 'PRINTED_I4_ROLL', 'design_curve', 'DESIGN_LIMIT_DEFAULT',
+           'PRINTED_I4', 'PRINTED_I4_ROLL', 'printed_I4', 'design_curve', 'DESIGN_LIMIT_DEFAULT',
            'MIN_SPECTRUM_SAMPLES', 'BAND_DRAWS']
 
 #: Physical units of every channel of MODELS.md section 4.
@@ -40,6 +40,25 @@ CHANNEL_UNITS = {
 #: beside the computed values (a test checks that the two agree).
 PRINTED_I4 = ((1200.0, 0.0, -6.854e-5), (0.5, 0.2, 2.762))
 PRINTED_I4_ROLL = (0.1, 0.8)
+
+def printed_I4():
+    """Roitenberg's printed ``I4``: ``[(Tn s, zeta_n, I4 1/s, misprint)]``.
+
+    The whole table of :data:`gyro_nodes.papers.I4_TABLE` (both columns, its misprints as
+    ``gyro-errors reproduce`` marks them) where that module is there, else
+    :data:`PRINTED_I4`, the two values MODELS.md 2.4 quotes.
+    """
+    try:
+        from ..papers import _I4_EXCEPTIONS, I4_TABLE
+    except ImportError:
+        return [(T, z, v, False) for T, z, v in PRINTED_I4]
+    out = []
+    for Tn, c0, c2 in I4_TABLE:
+        for column, zn, text in (('zeta = 0', 0.0, c0), ('zeta = 0.2 n', 0.2, c2)):
+            kind = _I4_EXCEPTIONS.get((Tn, column), ('rounding',))[0]
+            out.append((float(Tn), zn, float(text), kind == 'misprint'))
+    return out
+
 
 #: Limit on the gyrotachometer error's std of the design figure when none is given, rad/s
 #: (the example of :func:`gyro_nodes.core.design.admissible_interval`, just above Rivkin's
