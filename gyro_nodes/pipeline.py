@@ -36,26 +36,41 @@ from .core.errors import InfiniteVarianceError, ParameterError
 from .core.instruments import MODELS, make_instrument
 from .core.roll import RollProcess
 from .core.simulate import SampledSimulation
-from .core.stats import REASONS, ChannelStatistics, SampleGate, batch_length
+from .core.stats import (
+    REASONS,
+    ChannelStatistics,
+    CountWindow,
+    SampleGate,
+    batch_parameters,
+    lag1_limit,
+)
 from .core.theory import harmonic_response, stationary_stats
+from .validate import RollRecordError, check_positions, check_roll_record, topic_tokens
 
 __all__ = ['RollInfo', 'roll_info_json', 'parse_roll_info', 'spectrum_node_params',
            'SPECTRUM_NODE_PARAMS', 'InstrumentPipeline',
            'INSTRUMENT_COUNTS', 'EstimatorInput', 'EstimatorPipeline', 'STAT_FIELDS',
-           'REJECT_KEYS', 'channel_theory', 'parse_limits', 'summary_status', 'is_given']
+           'REJECT_KEYS', 'channel_theory', 'parse_limits', 'summary_status', 'is_given',
+           'BATCH_FACTOR_MIN', 'HEALTH_DEFAULTS', 'check_health']
 
 _NAN = float('nan')
 _GAP = REASONS.index('gap')
 
 #: Counters of :class:`InstrumentPipeline` (and of the instrument node).
 INSTRUMENT_COUNTS = ('received', 'processed', 'nonfinite', 'out_of_order', 'duplicate', 'gap',
-                     'missed', 'unsupported', 'malformed', 'restarts')
+                     'missed', 'unsupported', 'malformed', 'restarts', 'bad_roll_params')
 #: Rejection counters of :class:`EstimatorInput`, summed in ``rejected``.
 REJECT_KEYS = ('nonfinite', 'out_of_order', 'duplicate', 'gap', 'malformed')
 #: Order of ``data`` in the ``estimator/<instrument>/<channel>`` Float64MultiArray.
 STAT_FIELDS = ('samples', 'rejected', 'mean', 'std', 'variance', 'ci95_variance_low',
                'ci95_variance_high', 'window_std', 'theory_mean', 'theory_std',
-               'theory_variance', 'std_ratio', 'level')
+               'theory_variance', 'std_ratio', 'level', 'batch_lag1', 'batch_auto',
+               'window_rejected_share', 'good_age_s')
+#: Smallest ``batch_factor`` (batches this many correlation times long) whose 95 % variance
+#: interval covers within 1 % of nominal (benchmarks/ci_gauss_markov.py, README).
+BATCH_FACTOR_MIN = 5.0
+#: Defaults of the health parameters of :class:`EstimatorInput` (and the node).
+HEALTH_DEFAULTS = {'stale_s': 5.0, 'warn_rejected_share': 0.01, 'error_rejected_share': 0.1}
 
 
 def is_given(value):
@@ -142,23 +157,25 @@ def spectrum_node_error(e):
 
 
 def parse_roll_info(text):
-    """Parse a ``roll/params`` record; raises ValueError (or ParameterError) if it is bad."""
-    rec = json.loads(text)
-    if not isinstance(rec, dict):
-        raise ValueError('roll/params should hold a JSON object')
-    form = rec.get('form')
-    if form not in _ROLL_KEYS:
-        raise ValueError(f'roll/params: unknown form {form!r}')
-    missing = [k for k in _ROLL_KEYS[form] if k not in rec]
-    if missing:
-        raise ValueError(f'roll/params: the {form} roll needs {", ".join(missing)}')
-    roll = RollProcess.from_params({k: rec[k] for k in _ROLL_KEYS[form]})
-    rate_hz = float(rec['rate_hz'])
-    dt_s = float(rec.get('dt_s', 1.0 / rate_hz))
-    if not (math.isfinite(dt_s) and dt_s > 0):
-        raise ValueError(f'roll/params: dt_s should be > 0, got {dt_s}')
-    return RollInfo(roll, rate_hz, dt_s, int(rec.get('epoch', 0)), int(rec.get('t0_ns', 0)),
-                    rec)
+    """Parse a ``roll/params`` record, validated in full before anything uses it.
+
+    Raises
+    ------
+    RollRecordError
+        (a ``ValueError``) For any bad record: not JSON, unknown form, a missing key, a
+        value of the wrong type or out of range (:func:`gyro_nodes.validate.check_roll_record`,
+        then :meth:`RollProcess.from_params` on the roll keys, whose ``ParameterError``
+        and conversion errors are turned into it). Nothing else.
+    """
+    rec, c = check_roll_record(text, _ROLL_KEYS)
+    try:
+        roll = RollProcess.from_params(c['roll'])
+    except ParameterError as e:
+        raise RollRecordError(f'roll/params: {e}') from None
+    except (TypeError, ValueError, ArithmeticError, KeyError) as e:
+        given = ', '.join(f'{k} = {v!r:.30}' for k, v in c['roll'].items())
+        raise RollRecordError(f'roll/params: a bad roll value ({given}): {e}') from None
+    return RollInfo(roll, c['rate_hz'], c['dt_s'], c['epoch'], c['t0_ns'], rec)
 
 
 # ------------------------------------------------------------------------------------------
@@ -549,10 +566,11 @@ def channel_theory(roll, instrument, factor=20.0):
     Returns
     -------
     dict
-        channel -> ``{'mean', 'variance', 'std', 'batch_s', 'reason'}`` (None where
-        undefined, ``reason`` says why). Irregular roll: :func:`stationary_stats` and
-        :func:`gyro_nodes.core.stats.batch_length` (``factor`` times the longest correlation
-        time of the channel's Gaussian part); where the compass's product forcing makes
+        channel -> ``{'mean', 'variance', 'std', 'batch_s', 'tau_bias_s', 'reason'}`` (None
+        where undefined, ``reason`` says why). Irregular roll: :func:`stationary_stats` and
+        :func:`gyro_nodes.core.stats.batch_parameters` (``factor`` times the longest
+        correlation time of the channel's Gaussian part, and its ``tau_bias_s`` for the
+        bias correction of the interval); where the compass's product forcing makes
         most of a channel's variance, its fluctuation is as slow as the compass itself, so
         the batches are at least ``factor`` times the instrument's slowest time constant.
         Regular roll: the time averages of the steady state (the ``amplitude`` at the roll
@@ -571,10 +589,10 @@ def channel_theory(roll, instrument, factor=20.0):
         for ch in instrument.channels:
             s = st[ch]
             th = {'mean': s.get('mean'), 'variance': s.get('variance'), 'std': s.get('std'),
-                  'batch_s': None, 'reason': s.get('reason')}
+                  'batch_s': None, 'tau_bias_s': None, 'reason': s.get('reason')}
             if th['variance'] is not None:
                 try:
-                    th['batch_s'] = batch_length(roll, instrument, ch, factor)
+                    th.update(batch_parameters(roll, instrument, ch, factor))
                 except (InfiniteVarianceError, ParameterError, ArithmeticError):
                     pass
                 vp = s.get('variance_product')
@@ -590,7 +608,7 @@ def channel_theory(roll, instrument, factor=20.0):
         h = hr[ch]
         var = 0.5 * h['amplitude'] ** 2 + 0.5 * h.get('amplitude_2w', 0.0) ** 2
         out[ch] = {'mean': h['mean'], 'variance': var, 'std': math.sqrt(var),
-                   'batch_s': factor * period, 'reason': None}
+                   'batch_s': factor * period, 'tau_bias_s': None, 'reason': None}
     return out
 
 
@@ -598,25 +616,101 @@ def _num(x):
     return _NAN if x is None else float(x)
 
 
+def check_health(values):
+    """Validate the health parameters (``stale_s``, ``warn_rejected_share``,
+    ``error_rejected_share``) and ``batch_factor`` of the estimator; returns them as floats.
+
+    Raises
+    ------
+    ParameterError
+        ``stale_s`` not finite and > 0, a share outside ``(0, 1]`` or a warn share above the
+        error share, ``batch_factor`` below :data:`BATCH_FACTOR_MIN` or not finite.
+    """
+    out = {}
+    for key in HEALTH_DEFAULTS:
+        v = float(values.get(key, HEALTH_DEFAULTS[key]))
+        out[key] = v
+        if key == 'stale_s':
+            if not (math.isfinite(v) and v > 0):
+                raise ParameterError(key, v, 'must be a finite number > 0')
+        elif not 0 < v <= 1:
+            raise ParameterError(key, v, 'must be a share in (0, 1]')
+    if out['warn_rejected_share'] > out['error_rejected_share']:
+        raise ParameterError('warn_rejected_share', out['warn_rejected_share'],
+                             f'must not exceed error_rejected_share = '
+                             f'{out["error_rejected_share"]}')
+    if 'batch_factor' in values:
+        f = float(values['batch_factor'])
+        if not (math.isfinite(f) and f >= BATCH_FACTOR_MIN):
+            raise ParameterError('batch_factor', f, f'must be a finite number >= '
+                                 f'{BATCH_FACTOR_MIN} (shorter batches make the 95 % '
+                                 'interval cover less than 94 %)')
+        out['batch_factor'] = f
+    return out
+
+
 def _level(d, th, theory_error):
-    """(level byte value, message) of a channel summary."""
+    """(level byte value, message) of a channel summary.
+
+    STALE (3) before the first sample and when the channel has had no good sample for
+    ``stale_s``; ERROR (2) / WARN (1) when the window std exceeds ``error_std`` /
+    ``warn_std`` or the share of rejected samples in the window exceeds
+    ``error_rejected_share`` / ``warn_rejected_share``; WARN when the interval's batches
+    fail the lag-1 check (the interval is too narrow), when it comes from automatic batches
+    (no theory: the batch length is not known to exceed the correlation time; on a
+    Gauss-Markov process 10 correlation times long such intervals cover 68 % instead of
+    95 %, ``benchmarks/ci_gauss_markov.py``), or a ``roll/params`` record was refused; else
+    OK. The message gives every reason.
+    """
     if d['samples'] == 0:
-        return 3, 'no samples yet'
-    std = d['window_std'] if d['window_samples'] >= 2 else d['std']
-    if math.isnan(std):
-        return 3, 'one sample so far'
-    text = f'std {std:.4g}'
-    if not math.isnan(d['theory_std']):
-        text += f' (theory {d["theory_std"]:.4g})'
-    elif theory_error:
-        text += f' (no theory: {theory_error})'
-    elif th.get('reason'):
-        text += f' (theory: {th["reason"]})'
-    if not math.isnan(d['error_std']) and std > d['error_std']:
-        return 2, f'{text} > error_std {d["error_std"]:.4g}'
-    if not math.isnan(d['warn_std']) and std > d['warn_std']:
-        return 1, f'{text} > warn_std {d["warn_std"]:.4g}'
-    return 0, text
+        level, text = 3, 'no samples yet'
+        std = _NAN
+    else:
+        std = d['window_std'] if d['window_samples'] >= 2 else d['std']
+        if math.isnan(std):
+            level, text = 3, 'one sample so far'
+        else:
+            level, text = 0, f'std {std:.4g}'
+            if not math.isnan(d['theory_std']):
+                text += f' (theory {d["theory_std"]:.4g})'
+            elif theory_error:
+                text += f' (no theory: {theory_error})'
+            elif th.get('reason'):
+                text += f' (theory: {th["reason"]})'
+    notes = []
+
+    def flag(lv, note):
+        nonlocal level
+        level = max(level, lv)
+        notes.append(note)
+
+    age = d.get('good_age_s', _NAN)
+    if d['samples'] and not math.isnan(age) and age > d['stale_s']:
+        flag(3, f'no good sample for {age:.4g} s (stale_s {d["stale_s"]:g})')
+    share = d.get('window_rejected_share', _NAN)
+    if not math.isnan(share):
+        if share > d['error_rejected_share']:
+            flag(2, f'{100 * share:.3g} % of the window rejected > error_rejected_share '
+                 f'{100 * d["error_rejected_share"]:g} %')
+        elif share > d['warn_rejected_share']:
+            flag(1, f'{100 * share:.3g} % of the window rejected > warn_rejected_share '
+                 f'{100 * d["warn_rejected_share"]:g} %')
+    if not math.isnan(std):
+        if not math.isnan(d['error_std']) and std > d['error_std']:
+            flag(2, f'std > error_std {d["error_std"]:.4g}')
+        elif not math.isnan(d['warn_std']) and std > d['warn_std']:
+            flag(1, f'std > warn_std {d["warn_std"]:.4g}')
+    if d.get('ci95_check') == 'lag1':
+        flag(1, f'interval too narrow: batches correlated (lag-1 {d["batch_lag1"]:.2f} > '
+             f'{d["batch_lag1_limit"]:.2f})')
+    elif d.get('ci95_check') == 'auto':
+        flag(1, 'interval from automatic batches (no correlation time from the theory): '
+             'may be too narrow')
+    if d.get('roll_error'):
+        flag(1, f'roll/params refused: {d["roll_error"]}')
+    if notes:
+        text += ('; ' if d['samples'] else ': ') + '; '.join(notes)
+    return level, text
 
 
 def summary_status(name, d):
@@ -641,6 +735,8 @@ class EstimatorInput:
         The instrument's node (the ``hardware_id`` of its statuses).
     window_s, max_gap_s, settle_s, batch_factor : float
         The error estimator's parameters of these names.
+    stale_s, warn_rejected_share, error_rejected_share : float
+        The health parameters (:data:`HEALTH_DEFAULTS`, :func:`check_health`).
     log : callable, optional
         As for :class:`InstrumentPipeline`.
 
@@ -648,7 +744,12 @@ class EstimatorInput:
     ----------
     counts : dict
         ``received``, ``ok`` (into the statistics), ``settling`` (good samples left out
-        after a start), and the rejections :data:`REJECT_KEYS`.
+        after a start), the rejections :data:`REJECT_KEYS`, and ``bad_roll_params``
+        (``roll/params`` records refused, :meth:`bad_roll`).
+    last_good_ns, last_seen_ns : int or None
+        Stamp of the last sample that passed the gate, and the latest stamp seen.
+    last_rejection : str
+        Why the last rejected message was rejected ('' before any).
     theory : dict
         :func:`channel_theory` of the current model, parameters and roll ({} while any
         is unknown).
@@ -659,7 +760,12 @@ class EstimatorInput:
     """
 
     def __init__(self, label, instrument_node='', *, window_s=600.0, max_gap_s=1.0,
-                 settle_s=0.0, batch_factor=20.0, log=None):
+                 settle_s=0.0, batch_factor=20.0, stale_s=HEALTH_DEFAULTS['stale_s'],
+                 warn_rejected_share=HEALTH_DEFAULTS['warn_rejected_share'],
+                 error_rejected_share=HEALTH_DEFAULTS['error_rejected_share'], log=None):
+        self.health = check_health({'stale_s': stale_s,
+                                    'warn_rejected_share': warn_rejected_share,
+                                    'error_rejected_share': error_rejected_share})
         self.label = label
         self.instrument_node = instrument_node
         self.log = log or _nolog
@@ -676,7 +782,13 @@ class EstimatorInput:
         self.theory_error = None
         self.stats = {}
         self.t_ref = None
-        self.counts = dict.fromkeys(('received', 'ok', 'settling') + REJECT_KEYS, 0)
+        self.counts = dict.fromkeys(('received', 'ok', 'settling') + REJECT_KEYS
+                                    + ('bad_roll_params',), 0)
+        self.tokens = None            # channel -> topic name token (validate.topic_tokens)
+        self.last_good_ns = None
+        self.last_rejection = ''
+        self.roll_error = None        # why the last roll/params record was refused
+        self._health = CountWindow(self.window_s)
         self._settle_until = None
         self.restarts = 0
         self.resets = 0
@@ -724,6 +836,7 @@ class EstimatorInput:
 
     def set_roll(self, info):
         """The roll the instrument follows (a :class:`RollInfo`)."""
+        self.roll_error = None
         dt_changed = self.roll_info is None or self.roll_info.dt_s != info.dt_s
         self.roll_info = info
         if dt_changed:
@@ -731,10 +844,18 @@ class EstimatorInput:
         self.update_theory()
 
     def set_channels(self, names):
-        """The channel names; returns whether they changed (the statistics restart)."""
+        """The channel names; returns whether they changed (the statistics restart).
+
+        Raises
+        ------
+        ValueError
+            Names that cannot be mapped to distinct topic name tokens
+            (:func:`gyro_nodes.validate.topic_tokens`): nothing is changed.
+        """
         names = tuple(names)
         if self.channels == names:
             return False
+        self.tokens = topic_tokens(names)
         self.channels = names
         self.channel_bytes = tuple(n.encode() for n in names)
         self.stats = {}
@@ -763,8 +884,10 @@ class EstimatorInput:
         dt = None if self.roll_info is None else self.roll_info.dt_s
         for ch in self.channels:
             batch = self.theory.get(ch, {}).get('batch_s')
+            tau_bias = self.theory.get(ch, {}).get('tau_bias_s')
             try:
-                self.stats[ch] = ChannelStatistics(self.window_s, batch_s=batch, dt_s=dt)
+                self.stats[ch] = ChannelStatistics(self.window_s, batch_s=batch, dt_s=dt,
+                                                   tau_bias_s=tau_bias)
             except ParameterError:
                 self.stats[ch] = ChannelStatistics(self.window_s, batch_s=None)
         self.resets += 1
@@ -776,10 +899,52 @@ class EstimatorInput:
         self.log('warning', f'{self.label}: sample at {t_ns} ns rejected ({why}); rejected so '
                  f'far: {self.rejected}', True)
 
-    def malformed(self, t_ns=None):
-        """Count a message that could not be decoded, or whose names are not the channels."""
+    def malformed(self, t_ns=None, reason='not decodable'):
+        """Count a message that could not be decoded, or whose names are not the channels
+        (``reason`` says why)."""
         self.counts['received'] += 1
-        self.reject('malformed', t_ns)
+        self.last_rejection = f'malformed: {reason}'
+        self._health.add(t_ns, bad=1)
+        self.counts['malformed'] += 1
+        self.log('warning', f'{self.label}: message at {t_ns} ns rejected (malformed: '
+                 f'{reason}); rejected so far: {self.rejected}', True)
+
+    def bad_roll(self, reason):
+        """Count a ``roll/params`` record that was refused (the roll in use is kept)."""
+        self.counts['bad_roll_params'] += 1
+        self.roll_error = str(reason)
+
+    def accept_message(self, t_ns, names, values):
+        """Check a decoded JointState against the channels; True if it may be processed.
+
+        The first message gives the channels while the model is unknown; its names must map
+        to distinct topic tokens. A message whose names are not the channels, or whose
+        positions are not one per name, is malformed: counted, and none of its values used.
+
+        Parameters
+        ----------
+        t_ns : int
+        names : sequence of bytes
+            The UTF-8 names, as decoded from CDR.
+        values : sequence of float
+        """
+        names = tuple(names)
+        if self.channels is None:
+            try:
+                self.set_channels(n.decode('utf-8') for n in names)
+            except (UnicodeDecodeError, ValueError) as e:
+                self.malformed(t_ns, f'channel names refused: {e}')
+                return False
+        if names != self.channel_bytes:
+            shown = ', '.join(n.decode('utf-8', 'replace') for n in names)
+            self.malformed(t_ns, f'names [{shown}] are not the channels '
+                           f'[{", ".join(self.channels)}]')
+            return False
+        why = check_positions(self.channels, values)
+        if why is not None:
+            self.malformed(t_ns, why)
+            return False
+        return True
 
     def process_sample(self, t_ns, values):
         """One output sample (stamp, the channels' values in order)."""
@@ -790,8 +955,13 @@ class EstimatorInput:
             if verdict == 'gap':
                 self.restarts += 1
                 self._settle_until = t_ns + self.settle_ns
+                self.last_good_ns = t_ns
+            self._health.add(t_ns, bad=1)
+            self.last_rejection = verdict
             self.reject(verdict, t_ns)
             return
+        self.last_good_ns = t_ns
+        self._health.add(t_ns, good=1)
         if self._settle_until is None:
             self._settle_until = t_ns + self.settle_ns
         if t_ns < self._settle_until:
@@ -825,6 +995,14 @@ class EstimatorInput:
         counts = self.counts
         counts['received'] += N
         ok, codes = self.gate.check_block(t, Y)
+        passed = ok | (codes == _GAP)
+        self._health.add_block(t, ok)
+        if passed.any():
+            last = int(t[np.flatnonzero(passed)[-1]])
+            self.last_good_ns = last if self.last_good_ns is None else max(last,
+                                                                           self.last_good_ns)
+        if not ok.all():
+            self.last_rejection = REASONS[int(codes[np.flatnonzero(~ok)[-1]])]
         tally = np.bincount(codes, minlength=len(REASONS))
         for code, name in enumerate(REASONS[1:], 1):
             if tally[code]:
@@ -866,12 +1044,30 @@ class EstimatorInput:
         return sum(self.counts[k] for k in REJECT_KEYS)
 
     # -- results ------------------------------------------------------------------------
-    def summaries(self, limits):
-        """``{status name: dict}`` of every channel (keys: see the error estimator node)."""
+    @property
+    def last_seen_ns(self):
+        return self._health.present_ns
+
+    def summaries(self, limits, now_ns=None):
+        """``{status name: dict}`` of every channel (keys: see the error estimator node).
+
+        ``now_ns``: the present (default: the latest stamp seen on this input; never
+        earlier than it). The window statistics, the rejected share and the age of the
+        last good sample are taken at the present.
+        """
         out = {}
+        seen = self._health.present_ns
+        now = seen if now_ns is None else (int(now_ns) if seen is None
+                                           else max(int(now_ns), seen))
+        now_s = None if now is None or self.t_ref is None else (now - self.t_ref) * 1e-9
+        good, bad = self._health.counts(now)
+        share = bad / (good + bad) if good + bad else _NAN
+        age = (_NAN if now is None or self.last_good_ns is None
+               else max(0.0, (now - self.last_good_ns) * 1e-9))
+        health = self.health
         for ch in self.channels or ():
             name = f'{self.label}/{ch}'
-            s = self.stats[ch].summary()
+            s = self.stats[ch].summary(now_s)
             th = self.theory.get(ch, {})
             w = s['window']
             rule = next((r for p, r in limits if fnmatch.fnmatchcase(name, p)), {})
@@ -902,6 +1098,23 @@ class EstimatorInput:
                 'error_std': _num(rule.get('error_std')),
                 'model': self.model or '', 'instrument': self.instrument_node,
                 'roll': '' if self.roll_info is None else self.roll_info.roll.form,
+                'batch_lag1': _num(s['batch_lag1']),
+                'batch_lag1_limit': (lag1_limit(s['batches']) if s['batches'] >= 2
+                                     else _NAN),
+                'batch_auto': float(s['batch_auto']),
+                'tau_bias_s': _num(th.get('tau_bias_s')),
+                'ci95_check': ('none' if s['ci95_variance'] is None
+                               else 'lag1' if s['batch_lag1_ok'] is False
+                               else 'auto' if s['batch_auto'] else 'ok'),
+                'window_received': good + bad, 'window_rejected': bad,
+                'window_rejected_share': share, 'good_age_s': age,
+                'stale_s': health['stale_s'],
+                'warn_rejected_share': health['warn_rejected_share'],
+                'error_rejected_share': health['error_rejected_share'],
+                'rejected_bad_roll_params': self.counts['bad_roll_params'],
+                'roll_error': self.roll_error or '',
+                'last_rejection': self.last_rejection,
+                'topic_token': self.tokens.get(ch, '') if self.tokens else '',
             }
             level, message = _level(d, th, self.theory_error)
             d['level'], d['message'] = level, message
@@ -919,13 +1132,19 @@ class EstimatorPipeline:
     limits : sequence of str
         Its ``limits`` entries (:func:`parse_limits`).
     log : callable, optional
+    **health
+        ``stale_s``, ``warn_rejected_share``, ``error_rejected_share`` (:func:`check_health`).
     """
 
     def __init__(self, window_s=600.0, max_gap_s=1.0, settle_s=0.0, batch_factor=20.0,
-                 limits=(), log=None):
+                 limits=(), log=None, **health):
         ChannelStatistics(window_s)                 # refuses a bad window
+        unknown = sorted(set(health) - set(HEALTH_DEFAULTS))
+        if unknown:
+            raise TypeError(f'unknown keyword {unknown[0]!r}')
+        checked = check_health({**health, 'batch_factor': batch_factor})
         self.settings = {'window_s': float(window_s), 'max_gap_s': float(max_gap_s),
-                         'settle_s': float(settle_s), 'batch_factor': float(batch_factor)}
+                         'settle_s': float(settle_s), **checked}
         self.limits = parse_limits(limits)
         self.log = log
         self.inputs = {}
@@ -938,11 +1157,12 @@ class EstimatorPipeline:
         self.inputs[label] = inp
         return inp
 
-    def summaries(self):
-        """``{'<label>/<channel>': dict}`` of every channel."""
+    def summaries(self, now_ns=None):
+        """``{'<label>/<channel>': dict}`` of every channel (at ``now_ns``: see
+        :meth:`EstimatorInput.summaries`)."""
         out = {}
         for inp in self.inputs.values():
-            out.update(inp.summaries(self.limits))
+            out.update(inp.summaries(self.limits, now_ns))
         return out
 
     def statuses(self, summaries=None):

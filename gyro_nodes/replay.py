@@ -58,8 +58,8 @@ from .pipeline import (
     spectrum_node_params,
 )
 
-__all__ = ['ParamFile', 'ReplayResult', 'replay_bag', 'write_roll_bag', 'configure', 'run',
-           'configure_roll_bag', 'run_roll_bag', 'DEFAULT_T0_NS']
+__all__ = ['ParamFile', 'ReplayResult', 'BadRecordError', 'replay_bag', 'write_roll_bag',
+           'configure', 'run', 'configure_roll_bag', 'run_roll_bag', 'DEFAULT_T0_NS']
 
 _NS = 1_000_000_000
 #: Start of the roll of ``roll-bag`` unless ``--t0-ns`` (2023-11-14T22:13:20Z).
@@ -516,13 +516,21 @@ def _apply_roll_params(ship, data):
     from std_msgs.msg import String
 
     try:
-        info = parse_roll_info(deserialize_message(bytes(data), String).data)
-    except (ValueError, KeyError, ParameterError) as e:
-        print(f'gyro-errors: bad {ship.params_topic} record ignored: {e}', file=sys.stderr)
-        return
+        text = deserialize_message(bytes(data), String).data
+    except Exception as e:  # noqa: BLE001 - rclpy's deserializer raises its own types
+        raise BadRecordError(f'{ship.params_topic}: a record is not a std_msgs/String: '
+                             f'{e}') from None
+    try:
+        info = parse_roll_info(text)
+    except ValueError as e:  # RollRecordError, the only failure of parse_roll_info
+        raise BadRecordError(f'{ship.params_topic}: {e}') from None
     if ship.roll_info is not None and info.record == ship.roll_info.record:
         return                        # the same stream, delivered again (as the nodes take it)
     _set_roll(ship, info)
+
+
+class BadRecordError(ValueError):
+    """A record of the bag that the replay cannot use (a bad ``roll/params``)."""
 
 
 def _flush(ships, estimator, output, state, period_ns, axis, copy_input, decode, encode):
@@ -623,7 +631,7 @@ def _publish(estimator, output, stamp_ns):
         serialize_float64_multi_array,
     )
 
-    summaries = estimator.summaries()
+    summaries = estimator.summaries(now_ns=stamp_ns)
     statuses = [Status(*s) for s in estimator.statuses(summaries)]
     output.add('/diagnostics', [stamp_ns], [serialize_diagnostic_array(stamp_ns, statuses)])
     for name, d in summaries.items():
@@ -779,11 +787,16 @@ def _jsonable(x):
 @exits_on_bag_errors
 def run(args):
     """``gyro-errors replay``; returns the exit code (3 for a damaged bag)."""
-    result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
-                        models=args.models, param_file=args.param_file,
-                        roll=_key_values(args.roll, '--roll', args.roll_file),
-                        publish_hz=args.publish_hz, copy_input=args.copy_input,
-                        chunk_s=args.chunk_s)
+    try:
+        result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
+                            models=args.models, param_file=args.param_file,
+                            roll=_key_values(args.roll, '--roll', args.roll_file),
+                            publish_hz=args.publish_hz, copy_input=args.copy_input,
+                            chunk_s=args.chunk_s)
+    except BadRecordError as exc:
+        print(f'gyro-errors: {args.bag}: {exc}; replay stopped (what was written to '
+              f'{args.out} before it is a complete bag)', file=sys.stderr)
+        return 2
     if args.json:
         summaries = {k: {**v, **(result.theory or {}).get(k, {})}
                      for k, v in result.summaries.items()}

@@ -117,7 +117,8 @@ class InstrumentNode(Node):
         ``received``, ``processed``, the rejections of the gate (``nonfinite``,
         ``out_of_order``, ``duplicate``, ``gap``), ``missed`` (samples lost inside accepted
         steps), ``unsupported`` (samples the model cannot take, e.g. an angle-driven
-        instrument under rate-form roll), ``malformed``, ``restarts``.
+        instrument under rate-form roll), ``malformed``, ``restarts``,
+        ``bad_roll_params`` (``roll/params`` records refused; the roll in use is kept).
     roll_info : RollInfo or None
         The last ``roll/params`` record.
 
@@ -229,8 +230,12 @@ class InstrumentNode(Node):
     def _on_roll_params(self, msg):
         try:
             info = parse_roll_info(msg.data)
-        except (ValueError, KeyError, ParameterError) as e:
-            self.get_logger().error(f'bad roll/params ignored: {e}')
+        except ValueError as e:  # RollRecordError: the only failure of parse_roll_info
+            self._pipe.counts['bad_roll_params'] += 1
+            self.get_logger().error(
+                f'bad roll/params refused (the roll in use is kept): {e}',
+                throttle_duration_sec=5.0,
+            )
             return
         if self.roll_info is not None and info.record == self.roll_info.record:
             return  # the same stream, delivered again
