@@ -46,7 +46,8 @@ from .errors import InfiniteVarianceError, ParameterError
 
 __all__ = ['REASONS', 'SampleGate', 'Moments', 'PairwiseMoments', 'moments_of',
            'merge_moments', 'ChannelStatistics', 'correlation_times', 'batch_length',
-           'batch_length_from_floor', 'batch_parameters', 'theory_floor']
+           'batch_length_from_floor', 'batch_parameters', 'theory_floor', 'CountWindow',
+           'lag1_limit', 'LAG1_Z']
 
 #: The decisions of :class:`SampleGate`, in the order of their integer codes.
 REASONS = ('ok', 'nonfinite', 'out_of_order', 'duplicate', 'gap')
@@ -715,8 +716,13 @@ class ChannelStatistics:
         return (n[keep], np.array(self._bm[:max(nb, 0)])[keep],
                 np.array(self._bq[:max(nb, 0)])[keep])
 
-    def summary(self):
+    def summary(self, now_s=None):
         """Statistics of the run and of the window, as a JSON-ready dict.
+
+        ``now_s`` (optional, on the time axis of :meth:`update`) anchors the window at the
+        present: the window then holds the samples of the ``window_s`` before ``now_s``
+        (none when the channel has had no sample for that long), not the ``window_s``
+        before the last sample.
 
         Returns
         -------
@@ -730,6 +736,8 @@ class ChannelStatistics:
             non-empty), ``batch_s`` (in use), ``batch_auto``, ``batch_lag1``; ``duration_s``;
             ``window``: ``samples``, ``mean``, ``variance``, ``std``, ``ci95_variance``,
             ``ci95_variance_method``, ``window_s``, ``bin_s``. Undefined values are None.
+            ``batch_lag1_ok``: False when ``batch_lag1`` exceeds :func:`lag1_limit` (the
+            batches are correlated: the interval is too narrow), None without batches.
         """
         self._flush()
         N, m_sh, M2 = self._total.total()
@@ -737,7 +745,7 @@ class ChannelStatistics:
                'ci95_mean': None, 'ci95_variance': None, 'ci95_variance_halfwidth': None,
                'se_mean': None, 'se_variance': None, 'n_eff': None, 'n_eff_mean': None,
                'batches': 0, 'batch_s': self._L, 'batch_auto': self.auto_batch,
-               'batch_lag1': None, 'duration_s': None}
+               'batch_lag1': None, 'batch_lag1_ok': None, 'duration_s': None}
         rel_rate, dof = None, None
         if N:
             out['mean'] = self._shift + m_sh
@@ -761,6 +769,7 @@ class ChannelStatistics:
                     out['n_eff_mean'] = var / (se_m * se_m)
                 se_v, lag1 = _batch_se(bn, bq / bn + (bm - m_sh) ** 2, N)
                 out['batch_lag1'] = lag1
+                out['batch_lag1_ok'] = lag1 is None or lag1 <= lag1_limit(B)
                 corr = self._bias_factor(self._L, B)
                 if corr is not None:
                     se_v *= corr
@@ -771,11 +780,13 @@ class ChannelStatistics:
                     if se_v > 0:
                         out['n_eff'] = 2.0 * var * var / (se_v * se_v)
                         rel_rate = se_v * se_v * N / (var * var) if var > 0 else None
-        out['window'] = self._window_summary(rel_rate, dof)
+        c = self._cur_bin
+        if now_s is not None and self._t0 is not None and math.isfinite(now_s):
+            c = max(c, math.floor((float(now_s) - self._t0) / self.bin_s))
+        out['window'] = self._window_summary(rel_rate, dof, c)
         return out
 
-    def _window_summary(self, rel_rate, dof):
-        c = self._cur_bin
+    def _window_summary(self, rel_rate, dof, c):
         lo = c - self.n_bins + 1
         sel = sorted((self._rb_idx[k], k) for k in range(self.n_bins)
                      if lo <= self._rb_idx[k] <= c and self._rb_n[k] > 0)
@@ -828,6 +839,95 @@ class ChannelStatistics:
             return 1.0
         f = 1.0 - self.tau_bias_s / L * (1.0 + 1.0 / B)
         return 1.0 / math.sqrt(f) if f >= 0.5 else None
+
+
+#: One-sided normal quantile of the lag-1 check of the batches (false alarm 0.13 %).
+LAG1_Z = 3.0
+
+
+def lag1_limit(B):
+    """Largest lag-1 autocorrelation of ``B`` batch values taken as uncorrelated.
+
+    For independent batch values the sample lag-1 autocorrelation has mean ``-1/B`` and
+    standard deviation close to ``1/sqrt(B)``; ``-1/B + LAG1_Z / sqrt(B)`` is exceeded by
+    chance in 0.13 % of the checks. Batches shorter than a few correlation times of the
+    squares (automatic batches early in a run, or ``batch_factor`` too small) have a lag-1
+    correlation of 0.3 to 0.7 and fail it, and their interval is then too narrow.
+    """
+    return -1.0 / B + LAG1_Z / math.sqrt(B)
+
+
+class CountWindow:
+    """Counts of good and rejected samples over a sliding window of stamps.
+
+    Parameters
+    ----------
+    window_s : float
+        Window length, s.
+    n_bins : int
+        Ring bins (60): the window has a resolution of ``window_s / n_bins``.
+
+    Notes
+    -----
+    A sample is counted at the present of its arrival, the latest stamp seen so far
+    (``max`` of its own stamp and the earlier ones), so that a sample stamped in the past
+    (out of order) still counts now. :meth:`counts` at ``now_ns`` sums the bins of the
+    ``window_s`` up to ``now_ns``.
+    """
+
+    def __init__(self, window_s=600.0, n_bins=60):
+        window_s = _positive('window_s', window_s)
+        self.n_bins = int(n_bins)
+        self.bin_ns = max(1, int(round(window_s * 1e9 / self.n_bins)))
+        self._idx = [None] * self.n_bins
+        self._good = [0] * self.n_bins
+        self._bad = [0] * self.n_bins
+        self.present_ns = None
+
+    def add(self, t_ns, good=0, bad=0):
+        """Count ``good`` and ``bad`` samples arriving with stamp ``t_ns`` (None: now)."""
+        p = self.present_ns
+        if t_ns is not None and (p is None or t_ns > p):
+            p = self.present_ns = int(t_ns)
+        if p is None:
+            return
+        b = p // self.bin_ns
+        k = b % self.n_bins
+        if self._idx[k] != b:
+            self._idx[k], self._good[k], self._bad[k] = b, 0, 0
+        self._good[k] += good
+        self._bad[k] += bad
+
+    def add_block(self, t_ns, good):
+        """Count a block: stamps ``t_ns`` (N,) int and the mask of the good ones."""
+        t = np.asarray(t_ns, dtype=np.int64)
+        if t.size == 0:
+            return
+        start = np.iinfo(np.int64).min if self.present_ns is None else self.present_ns
+        present = np.maximum(np.maximum.accumulate(t), start)
+        bins = present // self.bin_ns
+        g = np.asarray(good, dtype=bool)
+        cut = np.flatnonzero(np.diff(bins)) + 1
+        starts = np.concatenate([[0], cut])
+        for s, e in zip(starts.tolist(), np.append(cut, t.size).tolist()):
+            n_good = int(g[s:e].sum())
+            self.add(int(present[e - 1]), n_good, (e - s) - n_good)
+
+    def counts(self, now_ns=None):
+        """``(good, rejected)`` in the window that ends at ``now_ns`` (default: the
+        latest stamp seen)."""
+        now = self.present_ns if now_ns is None else max(int(now_ns), self.present_ns or 0)
+        if now is None:
+            return 0, 0
+        c = now // self.bin_ns
+        lo = c - self.n_bins + 1
+        good = bad = 0
+        for k in range(self.n_bins):
+            b = self._idx[k]
+            if b is not None and lo <= b <= c:
+                good += self._good[k]
+                bad += self._bad[k]
+        return good, bad
 
 
 def _variance_interval(var, se, tq):

@@ -75,9 +75,12 @@ from gyro_nodes.core.errors import ParameterError
 from gyro_nodes.core.instruments import MODELS
 from gyro_nodes.core.stats import ChannelStatistics
 from gyro_nodes.pipeline import (
+    BATCH_FACTOR_MIN,
+    HEALTH_DEFAULTS,
     STAT_FIELDS,
     EstimatorInput,
     channel_theory,
+    check_health,
     parse_limits,
     summary_status,
 )
@@ -134,8 +137,32 @@ SPECS = [
     float_spec(
         'batch_factor',
         20.0,
-        'batches of the confidence intervals are this many correlation times of the theory long',
+        'batches of the confidence intervals are this many correlation times of the theory '
+        f'long (at least {BATCH_FACTOR_MIN:g}: shorter ones make the 95 % interval cover less)',
+        BATCH_FACTOR_MIN,
+    ),
+    float_spec(
+        'stale_s',
+        HEALTH_DEFAULTS['stale_s'],
+        'a channel with no good sample for this long is STALE (s, stamp time)',
+        0.0,
+        low_open=True,
+    ),
+    float_spec(
+        'warn_rejected_share',
+        HEALTH_DEFAULTS['warn_rejected_share'],
+        'WARN when more than this share of the samples in the window is rejected',
+        0.0,
         1.0,
+        low_open=True,
+    ),
+    float_spec(
+        'error_rejected_share',
+        HEALTH_DEFAULTS['error_rejected_share'],
+        'ERROR when more than this share of the samples in the window is rejected',
+        0.0,
+        1.0,
+        low_open=True,
     ),
     Spec(
         'limits',
@@ -316,7 +343,9 @@ class _Input:
             settle_s=node._settle_s,
             batch_factor=node._batch_factor,
             log=node._log,
+            **node._health,
         )
+        self._arrival_ns = None  # node clock at the message with the latest stamp
         self.roll_topic = None
         self.publishers = {}
         self.client = None
@@ -435,11 +464,20 @@ class _Input:
             self._release()
 
     def _make_publishers(self):
+        tokens = self.pipe.tokens or {}
         for ch in self.pipe.channels or ():
             if ch not in self.publishers:
                 self.publishers[ch] = self.node.create_publisher(
-                    Float64MultiArray, f'estimator/{self.label}/{ch}', _STATS_QOS
+                    Float64MultiArray, f'estimator/{self.label}/{tokens[ch]}', _STATS_QOS
                 )
+
+    def now_ns(self, clock_ns):
+        """The present on this input's stamp axis: its latest stamp, advanced by the node
+        clock's time since that message arrived (so that a silent input ages)."""
+        seen = self.pipe.last_seen_ns
+        if seen is None or self._arrival_ns is None or clock_ns <= 0:
+            return seen  # (sim time not received yet: no clock to age by)
+        return seen + max(0, clock_ns - self._arrival_ns)
 
     # -- samples ------------------------------------------------------------------------
     def on_message(self, raw):
@@ -454,12 +492,15 @@ class _Input:
             return
         if bag is not None:
             bag.write(self.sub.topic_name, raw, t_ns)
-        if pipe.channels is None:
-            pipe.set_channels(n.decode('utf-8', 'replace') for n in names)
-            self._make_publishers()
-        if names != pipe.channel_bytes:
-            pipe.malformed(t_ns)
+        seen = pipe.last_seen_ns
+        if seen is None or t_ns > seen:
+            clock_ns = self.node.get_clock().now().nanoseconds
+            self._arrival_ns = clock_ns if clock_ns > 0 else None
+        fresh = pipe.channels is None
+        if not pipe.accept_message(t_ns, names, pos):
             return
+        if fresh:
+            self._make_publishers()
         if self._held is not None and not self.theory_known:
             if not self._held:
                 self._held_since = time.monotonic()
@@ -475,9 +516,11 @@ class _Input:
         for t_ns, pos in held:
             self.pipe.process_sample(t_ns, pos)
 
-    def summaries(self, limits):
+    def summaries(self, limits, now_ns=None):
         """``{status name: dict}`` of every channel (see the module's key list)."""
-        return self.pipe.summaries(limits)
+        if now_ns is None:
+            now_ns = self.now_ns(self.node.get_clock().now().nanoseconds)
+        return self.pipe.summaries(limits, now_ns)
 
 
 # ------------------------------------------------------------------------------------------
@@ -562,6 +605,7 @@ class ErrorEstimatorNode(Node):
             except Exception as e:  # noqa: BLE001 - rclpy raises its own exception types
                 raise ParameterError('inputs', topic, f'not a valid topic name: {e}') from None
         limits = parse_limits(values['limits'])
+        check_health(values)
         ChannelStatistics(values['window_s'])
         for entry in values['bag_extra_topics']:
             topic = str(entry).partition(':')[0].strip()
@@ -580,8 +624,10 @@ class ErrorEstimatorNode(Node):
         self._max_gap_s = float(values['max_gap_s'])
         self._batch_factor = float(values['batch_factor'])
         self._settle_s = float(values['settle_s'])
+        self._health = {k: float(values[k]) for k in HEALTH_DEFAULTS}
         rebuild = any(
-            old.get(k) != values[k] for k in ('window_s', 'max_gap_s', 'batch_factor', 'settle_s')
+            old.get(k) != values[k]
+            for k in ('window_s', 'max_gap_s', 'batch_factor', 'settle_s', *HEALTH_DEFAULTS)
         )
         for topic in list(self._inputs):
             if topic not in inputs or rebuild:
@@ -635,8 +681,14 @@ class ErrorEstimatorNode(Node):
     def _on_roll(self, topic, msg):
         try:
             info = parse_roll_info(msg.data)
-        except (ValueError, KeyError, ParameterError) as e:
-            self.get_logger().error(f'bad {topic} ignored: {e}')
+        except ValueError as e:  # RollRecordError: the only failure of parse_roll_info
+            self.get_logger().error(
+                f'bad {topic} record refused (the roll in use is kept): {e}',
+                throttle_duration_sec=5.0,
+            )
+            for inp in self._inputs.values():
+                if inp.roll_topic == topic:
+                    inp.pipe.bad_roll(e)
             return
         self._rolls[topic][1] = info
         if self._bag is not None:
@@ -681,9 +733,10 @@ class ErrorEstimatorNode(Node):
         bag = self._bag
         statuses = []
         for inp in self._inputs.values():
-            for name, d in inp.summaries(self._limits).items():
+            prefix = len(inp.label) + 1
+            for name, d in inp.summaries(self._limits, inp.now_ns(stamp_ns)).items():
                 statuses.append(Status(*summary_status(name, d)))
-                ch = name.rsplit('/', 1)[1]
+                ch = name[prefix:]
                 data = serialize_float64_multi_array([d[k] for k in STAT_FIELDS], STAT_FIELDS)
                 pub = inp.publishers[ch]
                 pub.publish(data)
