@@ -18,7 +18,13 @@ Parameters
     (latched) topic, such as ``roll/params``, is published at the start anyway, so that
     late joiners of the stream get its parameters.
 ``loop`` (bool)
-    Start over at the end (a new time base: nodes on ``/clock`` see time jump back).
+    Start over at the end. Each lap is a new stream to the nodes, as a new ``roll/params``
+    epoch of a roll generator is: lap ``k`` is shifted in time by ``k`` times the played
+    span plus 2 s (header stamps of stamped messages, log times and ``/clock`` go on
+    forward, so the first sample of a lap is a gap, never out of order), and every
+    ``roll/params`` record it plays (a JSON ``std_msgs/String`` with an ``epoch``) has
+    ``epoch + k * (1 + the bag's largest epoch)``, its ``t0_ns`` shifted and ``lap: k``: the
+    instruments and the estimator restart on it as on a new epoch.
 ``remap`` (string array)
     ``'from:=to'`` entries: the recorded topic ``from`` (``/roll/imu``; a relative name is
     taken from the root) is published as ``to`` (relative names resolve in the player's
@@ -35,6 +41,8 @@ Parameters
 
 The node ends when the bag has been played (unless ``loop``): the executable exits with 0.
 """
+
+import json
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -71,6 +79,59 @@ SPECS = [
 _NS = 1_000_000_000
 _TICK_S = 0.001  # period of the playback timer (steady clock)
 _MAX_BURST = 1000  # messages published per tick at most (keeps the executor fair)
+
+
+_LAP_GAP_NS = 2 * _NS
+_STAMPED = ('std_msgs/Header', 'builtin_interfaces/Time')
+
+
+def _is_stamped(type_name):
+    """Whether messages of ``type_name`` start with a header or a time (their stamp)."""
+    try:
+        from msgs_util import message_class
+
+        fields = list(message_class(type_name).get_fields_and_field_types().values())
+    except Exception:  # noqa: BLE001 - a type this environment does not have: not shifted
+        return False
+    return bool(fields) and fields[0] in _STAMPED
+
+
+def _shift_stamp(data, shift_ns):
+    """CDR bytes with the stamp (first 8 bytes after the encapsulation) moved by
+    ``shift_ns``."""
+    b = bytearray(data)
+    sec = int.from_bytes(b[4:8], 'little', signed=True)
+    t = sec * _NS + int.from_bytes(b[8:12], 'little') + shift_ns
+    sec, nsec = divmod(t, _NS)
+    b[4:8] = int(sec).to_bytes(4, 'little', signed=True)
+    b[8:12] = int(nsec).to_bytes(4, 'little')
+    return bytes(b)
+
+
+def _record(data):
+    """``(text, dict)`` of a JSON record with an integer ``epoch`` in a std_msgs/String,
+    else None."""
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    try:
+        d = json.loads(deserialize_message(bytes(data), String).data)
+    except Exception:  # noqa: BLE001 - not a record: played as it is
+        return None
+    if not isinstance(d, dict) or not isinstance(d.get('epoch'), int) or isinstance(
+        d.get('epoch'), bool
+    ):
+        return None
+    if not isinstance(d.get('t0_ns', 0), int):
+        return None
+    return data, d
+
+
+def _string_cdr(text):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    return serialize_message(String(data=text))
 
 
 def parse_remaps(entries):
@@ -149,6 +210,11 @@ class BagPlayerNode(Node):
             self._pubs[t.name] = self._make_publisher(t)
             self._play.append(t.name)
         self._start_ns = self._reader.start_ns + int(round(v['start_offset_s'] * 1e9))
+        self._lap = 0
+        self._lap_span_ns = max(0, self._reader.end_ns - self._start_ns) + _LAP_GAP_NS
+        self._stamped = {t.name for t in topics if _is_stamped(t.type)}
+        self._records = {t.name for t in topics if t.type == 'std_msgs/msg/String'}
+        self._epoch_stride = 1 + self._max_epoch()
         self._clock_pub = (
             self.create_publisher(ClockMsg, '/clock', QOS_CLOCK) if self._publish_clock else None
         )
@@ -202,6 +268,36 @@ class BagPlayerNode(Node):
         self._begin()
         self._timer = self.create_timer(_TICK_S, self._tick, clock=self._steady)
 
+    def _max_epoch(self):
+        best = 0
+        for m in self._reader.read_raw(sorted(self._records)) if self._records else ():
+            rec = _record(m.data)
+            if rec is not None:
+                best = max(best, rec[1]['epoch'])
+        return best
+
+    @property
+    def lap(self):
+        """Laps started before the current one (0 during the first)."""
+        return self._lap
+
+    def _data(self, m):
+        """The bytes to publish for message ``m`` in the current lap."""
+        if not self._lap:
+            return m.data
+        shift = self._lap * self._lap_span_ns
+        if m.topic in self._stamped:
+            return _shift_stamp(m.data, shift)
+        if m.topic in self._records:
+            rec = _record(m.data)
+            if rec is not None:
+                msg, d = rec
+                d['epoch'] += self._lap * self._epoch_stride
+                d['t0_ns'] = int(d.get('t0_ns', 0)) + shift
+                d['lap'] = self._lap
+                return _string_cdr(json.dumps(d, sort_keys=True))
+        return m.data
+
     def _begin(self):
         self._messages = self._reader.read_raw(self._play)
         self._next = None
@@ -215,7 +311,7 @@ class BagPlayerNode(Node):
                     break
                 last[m.topic] = m
             for m in sorted(last.values(), key=lambda m: m.log_time_ns):
-                self._pubs[m.topic].publish(m.data)
+                self._pubs[m.topic].publish(self._data(m))
                 self.published += 1
         self._advance()
 
@@ -240,12 +336,13 @@ class BagPlayerNode(Node):
             if m.log_time_ns > now:
                 break
             self._send_clock(m.log_time_ns)
-            self._pubs[m.topic].publish(m.data)
+            self._pubs[m.topic].publish(self._data(m))
             n += 1
             self._advance()
         self.published += n
         if self._next is None:
             if self._loop:
+                self._lap += 1
                 self._begin()
                 return
             self.finished = True
@@ -261,6 +358,7 @@ class BagPlayerNode(Node):
         """Publish ``/clock`` at ``t_ns`` if it is ``1 / clock_hz`` past the last one."""
         if self._clock_pub is None:
             return
+        t_ns += self._lap * self._lap_span_ns
         if self._last_clock_ns is None or t_ns - self._last_clock_ns >= self._clock_step_ns:
             self._clock_pub.publish(ClockMsg(clock=ns_to_stamp(t_ns)))
             self._last_clock_ns = t_ns
