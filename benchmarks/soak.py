@@ -9,6 +9,10 @@ process (``VmRSS`` of ``/proc/self/status``) is recorded. At the end the bag is 
 with :class:`msgs_util.BagReader` and checked to be complete: every roll sample of both
 generators, every instrument output the estimator received, a summary and indexes.
 
+The nodes discover nothing outside the process (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``
+unless set otherwise), so that a test session or a demo running at the same time on the
+machine cannot feed it or be fed by it.
+
 Pass criteria (issue 11): the resident memory after the first hour of roll stays within
 10 % of its value at one hour, and the bag is complete. The script prints the samples and
 a verdict, and exits 1 if either fails.
@@ -43,9 +47,10 @@ def rss_mb():
     return float('nan')
 
 
-def run(duration_s, rate_hz, out, sample_s, seed=1):
+def run(duration_s, rate_hz, out, sample_s, seed=1, progress=None):
     """Run the suite; returns a dict of the measurements."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # one process: no discovery beyond it, so that no other ROS process can join the run
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'OFF')
     import rclpy
     from rclpy.context import Context
 
@@ -72,6 +77,9 @@ def run(duration_s, rate_hz, out, sample_s, seed=1):
             if done >= next_s[0]:
                 samples.append((done, rss_mb(), time.perf_counter() - wall0))
                 next_s[0] = done + sample_s
+                if progress is not None:
+                    print(f'{samples[-1][0]:8.0f} s of roll  RSS {samples[-1][1]:7.1f} MB  '
+                          f'wall {samples[-1][2]:7.0f} s', file=progress, flush=True)
 
         finished = suite.run(on_tick=tick)
         samples.append((min(g.published for g in gens) / rate_hz, rss_mb(),
@@ -101,7 +109,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     if os.path.exists(args.out):
         shutil.rmtree(args.out)
-    r = run(args.duration, args.rate, args.out, args.sample_s)
+    r = run(args.duration, args.rate, args.out, args.sample_s, progress=sys.stderr)
     bag = bag_counts(args.out)
     expected_roll = int(round(args.duration * args.rate))
     roll_ok = all(bag.get(f'/{ns}/roll/imu', 0) == expected_roll

@@ -450,3 +450,57 @@ def test_bag_player_loop_is_a_new_stream_for_each_lap(ros_context, ros_executor,
     assert counts['gap'] <= player.lap
     assert inst.roll_info is not None and inst.roll_info.epoch >= 2
     assert inst.roll_info.record['lap'] == inst.roll_info.epoch
+
+
+def test_estimator_node_marks_a_dead_instrument_stale(ros_context, ros_executor, spin_until,
+                                                      unique_topic):
+    """Through the topic: good samples, then NaN only with advancing stamps: STALE on
+    /diagnostics, the window empty, the run's statistics as they were."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from gyro_nodes.nodes._common import QOS_LATCHED
+    from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
+    from gyro_nodes.nodes.instrument import InstrumentNode
+    from msgs_util.convert import arrays_to_joint_state
+
+    inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=unique_topic)
+    est = ErrorEstimatorNode(context=ros_context, namespace=unique_topic, parameter_overrides=[
+        _param('inputs', ['gyrostabilizer/output']), _param('stale_s', 2.0),
+        _param('window_s', 60.0)])
+    tap = Node('tap', context=ros_context, namespace=unique_topic)
+    for node in (inst, est, tap):
+        ros_executor.add_node(node)
+    diag = []
+    tap.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 10)
+    tap.create_publisher(String, 'roll/params', QOS_LATCHED).publish(
+        String(data=_record(rate_hz=10.0, dt_s=0.1)))
+    pub = tap.create_publisher(JointState, 'gyrostabilizer/output', 1000)
+    inp = est.inputs['gyrostabilizer/output']
+    assert spin_until(ros_executor, lambda: inp.theory and pub.get_subscription_count(),
+                      TIMEOUT)
+    rng = np.random.default_rng(8)
+    for k in range(300):
+        pub.publish(arrays_to_joint_state(T0 + k * 10**8, ['alpha', 'beta'],
+                                          list(rng.normal(size=2) * [1e-3, 0.3])))
+    assert spin_until(ros_executor, lambda: inp.counts['received'] == 300, TIMEOUT)
+    d = est.summaries()['gyrostabilizer/beta']
+    assert d['level'] in (0, 1) and d['window_samples'] == 300, d['message']
+    frozen = dict(d)
+    for k in range(300, 1200):                               # 90 s of NaN
+        pub.publish(arrays_to_joint_state(T0 + k * 10**8, ['alpha', 'beta'],
+                                          [math.nan, math.nan]))
+    assert spin_until(ros_executor, lambda: inp.counts['received'] == 1200, TIMEOUT)
+    est.publish_now()
+    assert spin_until(ros_executor, lambda: any(
+        st.name.endswith('gyrostabilizer/beta') and st.level == b'\x03'
+        for arr in diag for st in arr.status), TIMEOUT)
+    d = est.summaries()['gyrostabilizer/beta']
+    assert d['level'] == 3 and 'no good sample for' in d['message']
+    assert d['window_samples'] == 0 and d['window_rejected_share'] == 1.0
+    assert d['rejected_nonfinite'] == 900
+    for key in ('samples', 'mean', 'variance', 'std'):
+        assert d[key] == frozen[key], key
+    assert est.context.ok() and inst.context.ok()

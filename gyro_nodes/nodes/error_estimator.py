@@ -17,8 +17,21 @@ and publishes, at ``publish_hz`` on the node clock:
     ``window_samples``, ``window_mean``, ``window_std``, ``window_ci95_variance_low``,
     ``window_ci95_variance_high``, ``theory_mean``, ``theory_variance``, ``theory_std``,
     ``std_ratio`` (std / theory_std), ``warn_std``, ``error_std``, ``model``, ``roll``;
-    ``nan`` where undefined. Level: ERROR if the window std exceeds ``error_std``, WARN if
-    it exceeds ``warn_std``, STALE before the first sample, else OK.
+    the interval's checks ``batch_lag1`` (lag-1 autocorrelation of the batch values),
+    ``batch_lag1_limit``, ``batch_auto`` (1: automatic batches, no theory), ``tau_bias_s``
+    (the bias correction applied), ``ci95_check`` (``ok``, ``lag1``: batches correlated,
+    ``auto``: batches not checked against a correlation time, ``none``: no interval);
+    health: ``good_age_s`` (time since the last good sample), ``window_received``,
+    ``window_rejected``, ``window_rejected_share``, ``stale_s``, ``warn_rejected_share``,
+    ``error_rejected_share``, ``rejected_bad_roll_params``, ``roll_error`` (why the last
+    ``roll/params`` record was refused), ``last_rejection``, ``topic_token``; ``nan``
+    where undefined. Level (:func:`gyro_nodes.pipeline.summary_status`; the message gives
+    every reason): STALE before the first sample and after ``stale_s`` without a good
+    sample; ERROR if the window std exceeds ``error_std`` or the window's rejected share
+    ``error_rejected_share``; WARN for ``warn_std``, ``warn_rejected_share``, an interval
+    that fails its lag-1 check or comes from automatic batches, or a refused ``roll/params``
+    record; else OK. The window and the health are taken at the present: the input's
+    latest stamp, advanced by the node clock since that message arrived.
 ``estimator/<instrument>/<channel>`` (std_msgs/Float64MultiArray)
     The same statistics for plotting, ``data`` in the order of :data:`STAT_FIELDS`
     (``layout.dim[0].label`` lists them, comma-separated).
@@ -34,8 +47,13 @@ channel's statistics restart with a batch length from the theory
 instrument's parameters or of the roll the statistics start afresh (the process changed).
 
 Bad samples (non-finite values, stamps out of order or repeated, the first sample after a
-gap longer than ``max_gap_s``, a message whose names are not the instrument's channels)
-are counted in ``rejected`` and never enter a statistic.
+gap longer than ``max_gap_s``, a message whose names are not the instrument's channels or
+whose positions are not one per name) are counted in ``rejected`` and never enter a
+statistic. Channel names that are not topic name tokens (``left-wheel``) are mapped to
+tokens for the statistics topics (:func:`gyro_nodes.validate.topic_tokens`); names that
+cannot be mapped (given twice, or colliding) make every message of the input malformed,
+with the reason. A bad ``roll/params`` record is refused with its reason (counted, logged
+throttled, ``roll_error`` on ``/diagnostics``), and the roll in use is kept.
 
 Logging (``bag_path``, default ``''``: off). The node records into a rosbag2 (MCAP) bag, with
 :class:`msgs_util.BagWriter`, every topic it consumes (the instrument outputs, as received,
