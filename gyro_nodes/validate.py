@@ -30,6 +30,12 @@ TOKEN_RULE = re.compile(r'[A-Za-z_][A-Za-z0-9_]*\Z')
 _BAD_CHARS = re.compile(r'[^A-Za-z0-9_]')
 
 
+#: Sample steps a record may give: stamps are integer nanoseconds, and a step longer than
+#: about 11 days is no roll sampling.
+_DT_MIN_S = 1e-9
+_DT_MAX_S = 1e6
+
+
 class RollRecordError(ValueError):
     """A ``roll/params`` record that cannot be used; the message says why."""
 
@@ -81,7 +87,8 @@ def check_roll_record(text, roll_keys):
     RollRecordError
         Not JSON, not an object, an unknown or missing ``form``, a missing key, a value of
         the wrong type (null, a string or a boolean where a number belongs), ``rate_hz``
-        or ``dt_s`` not finite and > 0 or inconsistent with each other, ``epoch`` or
+        or ``dt_s`` not finite and > 0 or inconsistent with each other, a step outside
+        1 ns to 1e6 s, ``epoch`` or
         ``t0_ns`` not an integer. Nothing else (a ``ValueError`` subclass).
     """
     if isinstance(text, (bytes, bytearray)):
@@ -126,6 +133,10 @@ def check_roll_record(text, roll_keys):
     elif abs(dt_s * rate_hz - 1.0) > 1e-6:
         raise RollRecordError(f'roll/params: dt_s = {dt_s} is not 1 / rate_hz = '
                               f'{1.0 / rate_hz}')
+    if not _DT_MIN_S <= dt_s <= _DT_MAX_S:
+        raise RollRecordError(f'roll/params: a sample step of {dt_s:.6g} s (rate_hz = '
+                              f'{rate_hz:.6g}) is outside [{_DT_MIN_S:g}, {_DT_MAX_S:g}] s: '
+                              'stamps are integer nanoseconds')
     epoch = _number(rec, 'epoch', integer=True, required=False, default=0)
     t0_ns = _number(rec, 't0_ns', integer=True, required=False, default=0)
     if not -2**63 <= t0_ns < 2**63:

@@ -53,6 +53,8 @@ BAD_RECORDS = [
     (_record(rate_hz='20'), 'rate_hz should be a number'),
     (_record(rate_hz=True), 'rate_hz should be a number'),
     (_record(rate_hz=_DROP), "missing key 'rate_hz'"),
+    (_record(rate_hz=1e-300, dt_s=_DROP), 'outside'),
+    (_record(rate_hz=1e300, dt_s=_DROP), 'outside'),
     (_record(variance=None), 'variance should be a number'),
     (_record(variance=-1.0), 'variance'),
     (_record(variance=float('nan')), 'variance'),
@@ -287,8 +289,8 @@ def test_window_is_anchored_at_the_present():
     st = ChannelStatistics(600.0, dt_s=1.0)
     st.update(np.arange(600.0), np.random.default_rng(1).normal(size=600))
     assert st.summary()['window']['samples'] == 600
-    assert st.summary(now_s=899.0)['window']['samples'] == 300 - 10 or \
-        st.summary(now_s=899.0)['window']['samples'] < 600
+    # bins of 10 s; at 899 s the window holds bins 30..89: the samples of 300..599 s
+    assert st.summary(now_s=899.0)['window']['samples'] == 300
     assert st.summary(now_s=1300.0)['window']['samples'] == 0
 
 
