@@ -1065,6 +1065,16 @@ class EstimatorInput:
         age = (_NAN if now is None or self.last_good_ns is None
                else max(0.0, (now - self.last_good_ns) * 1e-9))
         health = self.health
+        if self.channels is None and self.counts['received']:
+            # nothing usable has arrived (e.g. channel names that cannot be topic tokens):
+            # one status for the input, so that the refusal is visible
+            d = dict.fromkeys(STAT_FIELDS, _NAN)
+            d.update({'samples': 0, 'rejected': self.rejected,
+                      **{f'rejected_{k}': self.counts[k] for k in REJECT_KEYS},
+                      'window_rejected_share': share, 'instrument': self.instrument_node,
+                      'last_rejection': self.last_rejection, 'level': 2,
+                      'message': f'no message usable: {self.last_rejection}'})
+            out[self.label] = d
         for ch in self.channels or ():
             name = f'{self.label}/{ch}'
             s = self.stats[ch].summary(now_s)

@@ -506,3 +506,30 @@ def test_estimator_node_marks_a_dead_instrument_stale(ros_context, ros_executor,
     for key in ('samples', 'mean', 'variance', 'std'):
         assert d[key] == frozen[key], key
     assert est.context.ok() and inst.context.ok()
+
+
+def test_refused_channel_names_are_visible(ros_context, ros_executor, spin_until, unique_topic):
+    """Names given twice cannot be channels: every message is malformed, with the reason,
+    in one ERROR status of the input on /diagnostics; the node lives."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
+    from msgs_util.convert import arrays_to_joint_state
+
+    est = ErrorEstimatorNode(context=ros_context, namespace=unique_topic,
+                             parameter_overrides=[_param('inputs', ['robot/joint_states'])])
+    tap = Node('tap', context=ros_context, namespace=unique_topic)
+    ros_executor.add_node(est)
+    ros_executor.add_node(tap)
+    pub = tap.create_publisher(JointState, 'robot/joint_states', 1000)
+    assert spin_until(ros_executor, lambda: pub.get_subscription_count() > 0, TIMEOUT)
+    for k in range(5):
+        pub.publish(arrays_to_joint_state(T0 + k * 10**8, ['a', 'a'], [1.0, 2.0]))
+    inp = est.inputs['robot/joint_states']
+    assert spin_until(ros_executor, lambda: inp.counts['received'] == 5, TIMEOUT)
+    arr = est.publish_now()
+    assert arr and not inp.publishers
+    d = est.summaries()['robot/joint_states']
+    assert d['level'] == 2 and d['rejected_malformed'] == 5
+    assert "channel name 'a' is given twice" in d['message']

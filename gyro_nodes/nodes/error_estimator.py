@@ -754,9 +754,10 @@ class ErrorEstimatorNode(Node):
             prefix = len(inp.label) + 1
             for name, d in inp.summaries(self._limits, inp.now_ns(stamp_ns)).items():
                 statuses.append(Status(*summary_status(name, d)))
-                ch = name[prefix:]
+                pub = inp.publishers.get(name[prefix:])
+                if pub is None:  # the input's own status: nothing usable arrived
+                    continue
                 data = serialize_float64_multi_array([d[k] for k in STAT_FIELDS], STAT_FIELDS)
-                pub = inp.publishers[ch]
                 pub.publish(data)
                 if bag is not None:
                     bag.topic(pub.topic_name, 'std_msgs/msg/Float64MultiArray', _STATS_QOS)
