@@ -148,9 +148,12 @@ def main(argv=None):
         print(f"RSS after 1 h {ref:.1f} MB, at the end {doc['rss_end_mb']:.1f} MB, worst change "
               f"after 1 h {100 * worst:.1f} % (limit 10 %): "
               f"{'flat' if mem_ok else 'NOT FLAT'}")
-        print(f"bag {args.out}: summary {'yes' if doc['bag_summary'] else 'NO'}, "
-              f"roll {'complete' if roll_ok else 'INCOMPLETE'}, inputs "
-              f"{'complete' if inputs_ok else 'INCOMPLETE'}")
+        if out is None:
+            print('bag: off (--no-bag); messages the nodes received:')
+        else:
+            print(f"bag {out}: summary {'yes' if doc['bag_summary'] else 'NO'}, "
+                  f"roll {'complete' if roll_ok else 'INCOMPLETE'}, inputs "
+                  f"{'complete' if inputs_ok else 'INCOMPLETE'}")
         for topic, n in sorted(doc['bag_topics'].items()):
             print(f'  {topic}: {n}')
         for name, (level, msg) in sorted(r['levels'].items()):
