@@ -435,12 +435,13 @@ def test_instrument_refuses_rate_form_for_an_angle_driven_model(
 
 
 def test_angle_from_quaternion_matches_msgs_util():
-    from gyro_nodes.nodes.instrument import _angle_about_x
+    from gyro_nodes.nodes.instrument import _ANGLES
     from msgs_util.convert import euler_angle
 
     rng = np.random.default_rng(0)
-    for q in rng.normal(size=(200, 4)):
-        assert _angle_about_x(*q) == pytest.approx(euler_angle(q, 'x'), abs=1e-15)
+    for axis, angle in _ANGLES.items():
+        for q in rng.normal(size=(200, 4)):
+            assert angle(*q) == pytest.approx(euler_angle(q, axis), abs=1e-15), axis
 
 
 # ------------------------------------------------------------------------------------------

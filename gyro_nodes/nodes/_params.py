@@ -24,10 +24,19 @@ from rcl_interfaces.msg import (
     IntegerRange,
     ParameterDescriptor,
     ParameterType,
+    SetParametersResult,
 )
 from rclpy.parameter import Parameter
 
-__all__ = ['Spec', 'ParameterTable', 'float_spec', 'float_array_spec', 'core_spec']
+__all__ = [
+    'Spec',
+    'ParameterTable',
+    'ParameterCallbacks',
+    'ParamsRecordPublisher',
+    'float_spec',
+    'float_array_spec',
+    'core_spec',
+]
 
 _INF = float('inf')
 
@@ -289,3 +298,98 @@ class ParameterTable:
     def given(values, names):
         """``{name: value}`` of the given (not nan) parameters among ``names``."""
         return {n: values[n] for n in names if is_given(values[n])}
+
+
+class ParameterCallbacks:
+    """The parameter callbacks of every node: groups, validation by building, then applying.
+
+    Installs the table's pre-set callback (groups of alternatives), an on-set callback that
+    builds the core objects from the prospective values (``build(values)``, whose exception
+    of one of ``refusals`` refuses the change with its message as the reason, the old values
+    kept), and a post-set callback that commits the values and calls
+    ``apply(built, params)`` once the change is accepted. Changes that touch none of the
+    table's parameters (``use_sim_time``...) are left alone.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    table : ParameterTable
+    build : callable
+        ``build(values) -> built``; raises to refuse.
+    apply : callable
+        ``apply(built, params)`` with the accepted :class:`Parameter` list.
+    refusals : tuple of exception types
+    """
+
+    def __init__(self, node, table, build, apply, refusals=(ValueError,)):
+        from gyro_nodes.core.errors import ParameterError
+
+        self.table = table
+        self._build = build
+        self._apply = apply
+        self._refusals = (ParameterError, *refusals)
+        self._pending = None
+        node.add_pre_set_parameters_callback(table.pre_set)
+        node.add_on_set_parameters_callback(self.on_set)
+        node.add_post_set_parameters_callback(self.post_set)
+
+    def _ours(self, params):
+        return any(p.name in self.table.specs for p in params)
+
+    def on_set(self, params):
+        self._pending = None
+        if not self._ours(params):
+            return SetParametersResult(successful=True)
+        try:
+            self._pending = self._build(self.table.prospective(params))
+        except self._refusals as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
+    def post_set(self, params):
+        if self._pending is None:
+            return
+        built, self._pending = self._pending, None
+        self.table.commit(params)
+        self._apply(built, params)
+
+
+class ParamsRecordPublisher:
+    """``<node>/params``: the node's parameters as a latched JSON record, on every change.
+
+    See :mod:`gyro_nodes.param_records` for the record. ``extra()`` gives the record's
+    top-level keys beyond the parameters, ``after()`` its ``after_ns``.
+    """
+
+    def __init__(self, node, kind, table, extra=None, after=None):
+        from std_msgs.msg import String
+
+        from ._common import QOS_LATCHED
+
+        self.node = node
+        self.kind = kind
+        self.table = table
+        self._extra = extra or dict
+        self._after = after or (lambda: None)
+        self._string = String
+        self.seq = 0
+        self.pub = node.create_publisher(String, f'{node.get_name()}/params', QOS_LATCHED)
+        self.last = None
+
+    def publish(self, changed=()):
+        """Publish the current values; returns the JSON text."""
+        from gyro_nodes.param_records import params_record_json
+
+        text = params_record_json(
+            self.node.get_fully_qualified_name(),
+            self.kind,
+            self.table.values,
+            seq=self.seq,
+            after_ns=self._after(),
+            changed=changed,
+            **self._extra(),
+        )
+        self.seq += 1
+        self.last = text
+        self.pub.publish(self._string(data=text))
+        return text

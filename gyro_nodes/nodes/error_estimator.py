@@ -23,15 +23,24 @@ and publishes, at ``publish_hz`` on the node clock:
     The same statistics for plotting, ``data`` in the order of :data:`STAT_FIELDS`
     (``layout.dim[0].label`` lists them, comma-separated).
 
-Theory. For every input the node reads the instrument's model and parameters with a
-parameter client (parameters ``model``, ``roll_params_topic`` and the model's own), keeps
-them current from ``/parameter_events``, and follows the instrument's ``roll/params``. The
-theory of a channel (stationary mean and variance, :func:`gyro_nodes.core.stationary_stats`;
-harmonic response under regular roll) is recomputed whenever either changes, and the
-channel's statistics restart with a batch length from the theory
-(:func:`channel_theory`). Samples that arrive before the first theory is known are kept
-(up to a million per input, or 10 s) and go into the statistics once it is; after a change of the
-instrument's parameters or of the roll the statistics start afresh (the process changed).
+Theory. For every input the node follows the instrument's latched ``<instrument>/params``
+record (model, parameters, ``roll_params_topic``: :mod:`gyro_nodes.param_records`) and the
+``roll/params`` it names. The theory of a channel (stationary mean and variance,
+:func:`gyro_nodes.core.stationary_stats`; harmonic response under regular roll) is
+recomputed whenever either changes, and the channel's statistics restart with a batch length
+from the theory (:func:`channel_theory`). A change of the instrument's parameters takes
+effect at the output where the instrument made it (the record's ``after_ns``), whatever the
+order in which the record and the outputs arrive, so that a replay of the bag repeats the
+run. Samples that arrive before the first theory is known are kept (up to a million per
+input, or 10 s) and go into the statistics once it is; after a change of the instrument's
+parameters or of the roll the statistics start afresh (the process changed). A change of
+the estimator's own ``window_s``, ``max_gap_s``, ``settle_s`` or ``batch_factor`` restarts
+every input's statistics and counts at once; the node publishes its parameters, with the
+stamp of each input's last output before the change, on ``error_estimator/params``.
+
+Health. The node keeps the ``<instrument>/input`` statuses that the instruments publish on
+``/diagnostics`` (:meth:`ErrorEstimatorNode.health`; :mod:`gyro_nodes.health`), and marks the
+statuses of an input STALE when its instrument sent no output for ``stale_s`` (wall time).
 
 Bad samples (non-finite values, stamps out of order or repeated, the first sample after a
 gap longer than ``max_gap_s``, a message whose names are not the instrument's channels)
@@ -39,10 +48,12 @@ are counted in ``rejected`` and never enter a statistic.
 
 Logging (``bag_path``, default ``''``: off). The node records into a rosbag2 (MCAP) bag, with
 :class:`msgs_util.BagWriter`, every topic it consumes (the instrument outputs, as received,
-and the ``roll/params`` records it follows), its statistics topics and ``/diagnostics``, as it
-publishes them, and the topics of ``bag_extra_topics`` (``'TOPIC'``, its type and QoS taken
-from its publisher, or ``'TOPIC:pkg/msg/Type'``; e.g. the ``roll/imu`` of the ship, so that the
-bag can be replayed). Log times are the header stamps of stamped messages (roll time),
+the ``roll/params`` and ``<instrument>/params`` records it follows, the latter at the log time
+of the output after which it applied them), its own ``error_estimator/params`` records, its
+statistics topics and ``/diagnostics``, as it publishes them, and the topics of
+``bag_extra_topics`` (``'TOPIC'``, its type and QoS taken from its publisher, or
+``'TOPIC:pkg/msg/Type'``; e.g. the ``roll/imu`` of the ship, so that the bag can be
+replayed). Log times are the header stamps of stamped messages (roll time),
 ``t0_ns`` for a ``roll/params`` record (the start of its stream, so that a replay takes it
 before the stream's first sample), else the node clock. A chunk closes when its log times
 span ``bag_chunk_s`` (default 1 s), and a timer flushes the chunk in progress every
@@ -58,15 +69,12 @@ status name applies::
          '*/deviation: error_std=0.05'        (fnmatch patterns; either key optional)
 """
 
+import math
 import struct
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
-from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import qos_profile_parameter_events
 from rclpy.validate_topic_name import validate_topic_name
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -74,6 +82,14 @@ from std_msgs.msg import Float64MultiArray, String
 from gyro_nodes.core.errors import ParameterError
 from gyro_nodes.core.instruments import MODELS
 from gyro_nodes.core.stats import ChannelStatistics
+from gyro_nodes.health import HEALTH_SUFFIX, parse_health
+from gyro_nodes.param_records import (
+    ESTIMATOR_SETTINGS,
+    ChangeQueue,
+    parse_params_record,
+    rebuild_input,
+    same_values,
+)
 from gyro_nodes.pipeline import (
     STAT_FIELDS,
     EstimatorInput,
@@ -89,7 +105,7 @@ from msgs_util.diagnostics import (
 )
 
 from ._common import QOS_DATA, QOS_LATCHED, parse_roll_info, run
-from ._params import ParameterTable, Spec, float_spec
+from ._params import ParameterCallbacks, ParameterTable, ParamsRecordPublisher, Spec, float_spec
 
 __all__ = ['ErrorEstimatorNode', 'STAT_FIELDS', 'SPECS', 'channel_theory', 'parse_limits', 'main']
 
@@ -130,6 +146,14 @@ SPECS = [
         '(its first sample, or the first after a gap) are left out of the statistics '
         '(s; counted in settling)',
         0.0,
+    ),
+    float_spec(
+        'stale_s',
+        5.0,
+        "an input's statuses are STALE after this long without an output of its instrument "
+        '(s, wall time)',
+        0.0,
+        low_open=True,
     ),
     float_spec(
         'batch_factor',
@@ -292,12 +316,15 @@ class _Extra:
 # one input (an instrument's output topic)
 # ------------------------------------------------------------------------------------------
 class _Input:
-    """The ROS side of one instrument output: subscription, parameter client, publishers.
+    """The ROS side of one instrument output: subscriptions, publishers, the bag records.
 
     The samples go to a :class:`gyro_nodes.pipeline.EstimatorInput` (gate, settling,
-    statistics, theory, summaries), the same code that replays a bag offline. Samples that
-    arrive before the first theory is known are held (up to a million, or 10 s) and then
-    handed on, so that they enter statistics with the theory's batches.
+    statistics, theory, summaries), the same code that replays a bag offline. The
+    instrument's model and parameters come from its latched ``<instrument>/params`` record
+    (:mod:`gyro_nodes.param_records`), and a change takes effect at the sample where the
+    instrument made it (:class:`~gyro_nodes.param_records.ChangeQueue`). Samples that arrive
+    before the first theory is known are held (up to a million, or 10 s) and then handed on,
+    so that they enter statistics with the theory's batches.
     """
 
     def __init__(self, node, topic):
@@ -319,11 +346,18 @@ class _Input:
         )
         self.roll_topic = None
         self.publishers = {}
-        self.client = None
-        self._requested = False
+        self.changes = ChangeQueue()
+        self.last_ns = None  # stamp of the last output taken in
+        self.last_wall = None  # time.monotonic() of the last output received
+        self.health = None  # the instrument's <instrument>/input status, as received
+        self._record = None  # the last params record received (its text)
+        self._unlogged = []  # params records waiting for the first sample's stamp
         self._held = []  # samples waiting for the first theory: (t_ns, values)
         self._held_since = None
         self.sub = node.create_subscription(JointState, topic, self.on_message, QOS_DATA, raw=True)
+        self.params_sub = node.create_subscription(
+            String, f'{base}/params', self.on_params, QOS_LATCHED
+        )
         if node._bag is not None:
             node._bag.topic(self.sub.topic_name, 'sensor_msgs/msg/JointState', QOS_DATA)
 
@@ -348,81 +382,93 @@ class _Input:
         return bool(self.pipe.theory) or self.pipe.theory_error is not None
 
     def destroy(self):
-        """Destroy the subscription, publishers and service clients of this input."""
+        """Destroy the subscriptions and publishers of this input."""
         node = self.node
+        self.flush_records()
         node.destroy_subscription(self.sub)
+        node.destroy_subscription(self.params_sub)
         for pub in self.publishers.values():
             node.destroy_publisher(pub)
-        if self.client is not None:
-            for name in (
-                'get_parameter',
-                'list_parameter',
-                'set_parameter',
-                'get_parameter_types',
-                'describe_parameters',
-                'set_parameters_atomically',
-            ):
-                client = getattr(self.client, f'_{name}_client', None)
-                if client is not None:
-                    node.destroy_client(client)
 
     # -- configuration ------------------------------------------------------------------
     def poll(self):
-        """Ask the instrument node for its model and parameters (until it answers); hand on
-        the held samples once there is a theory, or after waiting too long for it."""
+        """Hand on the held samples once there is a theory, or after waiting too long."""
         if self._held and (
             self.theory_known or time.monotonic() - self._held_since > _THEORY_WAIT_S
         ):
             self._release()
-        if self._requested:
-            return
-        if self.client is None:
-            self.client = AsyncParameterClient(self.node, self.instrument_node)
-        if not self.client.services_are_ready():
-            return
-        self._requested = True
-        fut = self.client.get_parameters(['model', 'roll_params_topic'])
-        fut.add_done_callback(self._on_model)
 
-    def _on_model(self, fut):
-        try:
-            values = [parameter_value_to_python(v) for v in fut.result().values]
-        except Exception as e:  # noqa: BLE001 - a failed service call: ask again later
-            self.node.get_logger().warning(f'{self.instrument_node}: parameters: {e}')
-            self._requested = False
-            return
-        model, roll_topic = (values + [None, None])[:2]
-        if model not in MODELS:
-            self.node.get_logger().error(
-                f'{self.instrument_node} has model {model!r}, not one of {", ".join(MODELS)}:'
-                ' no theory'
-            )
-            return
-        self.pipe.set_model(model)
-        self._make_publishers()
-        names = list(MODELS[model].PARAMS)
-        fut2 = self.client.get_parameters(names)
-        fut2.add_done_callback(lambda f: self._on_values(f, names))
-        self.roll_topic = roll_topic or self.instrument_node.rsplit('/', 1)[0] + '/roll/params'
-        self.node._follow_roll(self.roll_topic)
+    def rebuild(self, settings):
+        """New estimator settings: a fresh pipeline that keeps the model, parameters, roll."""
+        self.pipe = rebuild_input(self.pipe, settings, self.node._log)
 
-    def _on_values(self, fut, names):
+    def on_params(self, msg):
+        """An ``<instrument>/params`` record: applied now, or at the sample it belongs to."""
+        if msg.data == self._record:
+            return  # the same record, delivered again
         try:
-            values = [parameter_value_to_python(v) for v in fut.result().values]
-        except Exception as e:  # noqa: BLE001
-            self.node.get_logger().warning(f'{self.instrument_node}: parameters: {e}')
-            self._requested = False
+            rec = parse_params_record(msg.data)
+            if rec.kind != 'instrument' or rec.model not in MODELS:
+                raise ValueError(f'not an instrument record (kind {rec.kind}, model {rec.model})')
+        except (ValueError, TypeError, KeyError) as e:
+            self.node.get_logger().error(f'{self.instrument_node}/params: bad record: {e}')
             return
-        self.pipe.set_values(dict(zip(names, values, strict=True)))
+        self._record = msg.data
+        values = {n: rec.params.get(n, math.nan) for n in MODELS[rec.model].PARAMS}
+        roll_topic = rec.record.get('roll_params_topic')
+
+        def apply():
+            self._apply_record(rec.model, values, roll_topic)
+
+        if self.pipe.model is None or self.pipe.values is None:  # the start values
+            apply()
+            at = rec.after_ns
+        elif rec.after_ns is None or (self.last_ns is not None and self.last_ns >= rec.after_ns):
+            at = self.last_ns  # a restarted instrument, or a record later than its samples
+            apply()
+        else:
+            at = rec.after_ns
+            self.changes.add(at, apply)
+        self._log_record(msg, at)
+
+    def _apply_record(self, model, values, roll_topic):
+        pipe = self.pipe
+        if pipe.model != model:
+            pipe.set_model(model, values)
+            self._make_publishers()
+        elif not same_values(pipe.values, values):
+            pipe.set_values(values)
+        roll_topic = roll_topic or self.instrument_node.rsplit('/', 1)[0] + '/roll/params'
+        if roll_topic != self.roll_topic:
+            self.roll_topic = roll_topic
+            self.node._follow_roll(roll_topic)
         self._after_theory()
 
-    def on_parameter_event(self, event):
-        changes = {
-            p.name: parameter_value_to_python(p.value)
-            for p in list(event.new_parameters) + list(event.changed_parameters)
-        }
-        if self.pipe.change_values(changes):
-            self._after_theory()
+    def _log_record(self, msg, at_ns):
+        bag = self.node._bag
+        if bag is None:
+            return
+        from msgs_util import serialize_message
+
+        name = self.params_sub.topic_name
+        bag.topic(name, 'std_msgs/msg/String', QOS_LATCHED)
+        if at_ns is None or self.last_ns is None:
+            self._unlogged.append((serialize_message(msg), at_ns))
+        else:
+            bag.write(name, serialize_message(msg), at_ns)
+
+    def flush_records(self, first_ns=None):
+        """Write the records that waited for the first sample: just before its stamp."""
+        bag = self.node._bag
+        if not self._unlogged or bag is None:
+            return
+        for data, at in self._unlogged:
+            if first_ns is not None:
+                t = first_ns - 1 if at is None else min(at, first_ns - 1)
+            else:
+                t = at
+            bag.write(self.params_sub.topic_name, data, t)
+        self._unlogged = []
 
     def on_roll(self, info):
         if self.pipe.roll_info is not None and info.record == self.pipe.roll_info.record:
@@ -443,17 +489,28 @@ class _Input:
 
     # -- samples ------------------------------------------------------------------------
     def on_message(self, raw):
-        pipe = self.pipe
+        self.last_wall = time.monotonic()
         bag = self.node._bag
         try:
             t_ns, names, pos = decode_joint_state(raw)
         except (ValueError, struct.error):
             if bag is not None:
                 bag.write(self.sub.topic_name, raw)
-            pipe.malformed(None)
+            self.pipe.malformed(None)
             return
+        if self._unlogged:
+            self.flush_records(t_ns)
         if bag is not None:
             bag.write(self.sub.topic_name, raw, t_ns)
+        if self.changes:
+            self.changes.before(t_ns)
+        self._take(t_ns, names, pos)
+        self.last_ns = t_ns
+        if self.changes:
+            self.changes.after(t_ns)
+
+    def _take(self, t_ns, names, pos):
+        pipe = self.pipe
         if pipe.channels is None:
             pipe.set_channels(n.decode('utf-8', 'replace') for n in names)
             self._make_publishers()
@@ -475,9 +532,16 @@ class _Input:
         for t_ns, pos in held:
             self.pipe.process_sample(t_ns, pos)
 
-    def summaries(self, limits):
-        """``{status name: dict}`` of every channel (see the module's key list)."""
-        return self.pipe.summaries(limits)
+    def summaries(self, limits, stale_s=math.inf):
+        """``{status name: dict}`` of every channel (see the module's key list); STALE when
+        the instrument sent nothing for ``stale_s`` (wall time)."""
+        out = self.pipe.summaries(limits)
+        quiet = math.nan if self.last_wall is None else time.monotonic() - self.last_wall
+        if quiet > stale_s:
+            for d in out.values():
+                d['level'] = 3
+                d['message'] = f'stale: no output of {self.instrument_node} for {quiet:.1f} s'
+        return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -503,8 +567,8 @@ class ErrorEstimatorNode(Node):
         self._table = ParameterTable(self, SPECS)
         self._inputs = {}
         self._rolls = {}
-        self._pending = None
         self._bag = None
+        self._after = {}  # label -> last stamp taken in before the last change of settings
         values = self._table.values
         built = self._build(values)
         if values['bag_path']:
@@ -523,17 +587,15 @@ class ErrorEstimatorNode(Node):
                 values['bag_chunk_s'], self._bag.flush, clock=self._steady_clock()
             )
             self.get_logger().info(f'recording into {values["bag_path"]}')
-        self.create_subscription(
-            ParameterEvent,
-            '/parameter_events',
-            self._on_parameter_event,
-            qos_profile_parameter_events,
-        )
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
         self._poll_timer = self.create_timer(0.2, self._poll, clock=self._steady_clock())
         self._timer = None
         self._restart_timer()
-        self.add_on_set_parameters_callback(self._on_set)
-        self.add_post_set_parameters_callback(self._post_set)
+        self._record = ParamsRecordPublisher(
+            self, 'error_estimator', self._table, after=lambda: dict(self._after)
+        )
+        self._publish_record()
+        self._callbacks = ParameterCallbacks(self, self._table, self._build, self._apply)
 
     def _log(self, level, text, throttle=False):
         log = getattr(self.get_logger(), level)
@@ -580,32 +642,36 @@ class ErrorEstimatorNode(Node):
         self._max_gap_s = float(values['max_gap_s'])
         self._batch_factor = float(values['batch_factor'])
         self._settle_s = float(values['settle_s'])
-        rebuild = any(
-            old.get(k) != values[k] for k in ('window_s', 'max_gap_s', 'batch_factor', 'settle_s')
-        )
+        self._stale_s = float(values['stale_s'])
+        rebuild = old and any(old.get(k) != values[k] for k in ESTIMATOR_SETTINGS)
         for topic in list(self._inputs):
-            if topic not in inputs or rebuild:
+            if topic not in inputs:
                 self._inputs.pop(topic).destroy()
+        self._after = {}
+        for inp in self._inputs.values():
+            self._after[inp.label] = inp.last_ns
+            if rebuild:
+                inp.rebuild(values)
         for topic in inputs:
             if topic not in self._inputs:
                 self._inputs[topic] = _Input(self, topic)
+                self._after[self._inputs[topic].label] = None
 
-    def _on_set(self, params):
-        try:
-            self._pending = self._build(self._table.prospective(params))
-        except ParameterError as e:
-            self._pending = None
-            return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
-
-    def _post_set(self, params):
-        if self._pending is None:
-            return
-        pending, self._pending = self._pending, None
-        self._table.commit(params)
-        self._configure(pending)
+    def _apply(self, built, params):
+        self._configure(built)
         if any(p.name == 'publish_hz' for p in params):
             self._restart_timer()
+        self._publish_record([p.name for p in params if p.name in self._table.specs])
+
+    def _publish_record(self, changed=()):
+        """``<node>/params`` (and into the bag): the settings and where they took effect."""
+        text = self._record.publish(changed)
+        if self._bag is not None:
+            from msgs_util import serialize_message
+
+            name = self._record.pub.topic_name
+            self._bag.topic(name, 'std_msgs/msg/String', QOS_LATCHED)
+            self._bag.write(name, serialize_message(String(data=text)))
 
     def _restart_timer(self):
         if self._timer is not None:
@@ -649,18 +715,26 @@ class ErrorEstimatorNode(Node):
             if inp.roll_topic == topic:
                 inp.on_roll(info)
 
-    def _on_parameter_event(self, event):
-        for inp in self._inputs.values():
-            if inp.instrument_node == event.node:
-                inp.on_parameter_event(event)
+    def _on_diagnostics(self, msg):
+        """Keep the ``<instrument>/input`` statuses of the inputs' instruments."""
+        for st in msg.status:
+            if st.name.endswith(HEALTH_SUFFIX):
+                for inp in self._inputs.values():
+                    if st.hardware_id == inp.instrument_node:
+                        inp.health = parse_health(st)
 
     # -- output -------------------------------------------------------------------------
     def summaries(self):
         """``{'<instrument>/<channel>': dict}`` of every channel seen so far."""
         out = {}
         for inp in self._inputs.values():
-            out.update(inp.summaries(self._limits))
+            out.update(inp.summaries(self._limits, self._stale_s))
         return out
+
+    def health(self):
+        """``{label: dict}``: the last ``<instrument>/input`` status of every input's
+        instrument (:func:`gyro_nodes.health.parse_health`; None where none came yet)."""
+        return {inp.label: inp.health for inp in self._inputs.values()}
 
     @property
     def inputs(self):
@@ -681,7 +755,7 @@ class ErrorEstimatorNode(Node):
         bag = self._bag
         statuses = []
         for inp in self._inputs.values():
-            for name, d in inp.summaries(self._limits).items():
+            for name, d in inp.summaries(self._limits, self._stale_s).items():
                 statuses.append(Status(*summary_status(name, d)))
                 ch = name.rsplit('/', 1)[1]
                 data = serialize_float64_multi_array([d[k] for k in STAT_FIELDS], STAT_FIELDS)
@@ -710,6 +784,9 @@ class ErrorEstimatorNode(Node):
     def close_bag(self):
         """Finish the bag file now (idempotent; safe from a signal handler)."""
         if self._bag is not None:
+            if not self._bag.writer.closed:
+                for inp in self._inputs.values():
+                    inp.flush_records()
             self._bag.close()
 
     def destroy_node(self):

@@ -7,10 +7,12 @@ their model (``python -m gyro_nodes.nodes.instrument MODEL [--ros-args ...]`` to
 Topics
 ------
 ``roll/imu`` (in, sensor_msgs/Imu)
-    The roll angle is the rotation about x of the orientation, the rate
-    ``angular_velocity.x``. ``orientation_covariance[0] == -1`` (no orientation) marks the
-    rate form: the instrument is then driven by the rate alone (``base='rate'``, only the
-    gyrotachometer is defined there).
+    The roll angle is the Z-Y-X Euler angle of the orientation about the body axis
+    ``axis`` (``x``: roll, the default; ``y``: pitch; ``z``: yaw; as
+    :func:`msgs_util.euler_angle`, and as ``gyro-errors replay --axis``), the rate the
+    ``angular_velocity`` on that axis. ``orientation_covariance[0] == -1`` (no orientation)
+    marks the rate form: the instrument is then driven by the rate alone (``base='rate'``,
+    only the gyrotachometer is defined there).
 ``roll/params`` (in, std_msgs/String JSON, latched)
     The roll's resolved parameters and sample step, from the roll generator. The core
     simulator is built with that step (``dt_s``) and that roll (its stationary law sets the
@@ -21,6 +23,14 @@ Topics
 ``<node name>/imu`` (out, gyrotachometer only, sensor_msgs/Imu)
     The reading ``u_m`` as ``angular_velocity.x``; orientation and linear acceleration
     flagged as not provided.
+``<node name>/params`` (out, std_msgs/String JSON, latched)
+    The node's parameters, at start-up and after every accepted change, with the stamp of
+    the last roll sample processed before it (:mod:`gyro_nodes.param_records`): what the
+    error estimator follows and records, and what ``gyro-errors replay`` replays.
+``/diagnostics`` (out, diagnostic_msgs/DiagnosticArray)
+    At ``diagnostics_hz`` (wall time), the status ``<node name>/input`` of the roll input
+    (:class:`gyro_nodes.health.InputHealth`): the counters below, the last rejection's
+    reason, WARN while rejections rise, STALE without a sample for ``stale_s``.
 
 Samples are checked by :class:`gyro_nodes.core.stats.SampleGate`: non-finite values,
 stamps out of order or repeated, and the first sample after a step longer than
@@ -34,21 +44,33 @@ at a time.
 import math
 import struct
 import sys
+import time
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 
 from gyro_nodes.core.errors import InfiniteVarianceError, ParameterError
 from gyro_nodes.core.instruments import MODELS, make_instrument
+from gyro_nodes.health import HEALTH_SUFFIX, REJECTIONS, InputHealth
+from gyro_nodes.param_records import GROUPS
 from gyro_nodes.pipeline import InstrumentPipeline
 from msgs_util.cdr import IMU_ANGULAR_VELOCITY_X as _RATE
 from msgs_util.cdr import IMU_ORIENTATION_COV0 as _OCOV0
 from msgs_util.cdr import ImuCodec, JointStateCodec, decode_imu
+from msgs_util.diagnostics import Status, serialize_diagnostic_array
 
 from ._common import QOS_DATA, QOS_LATCHED, ROLL_IMU, ROLL_PARAMS, parse_roll_info, run
-from ._params import ParameterTable, core_spec, float_spec
+from ._params import (
+    ParameterCallbacks,
+    ParameterTable,
+    ParamsRecordPublisher,
+    Spec,
+    core_spec,
+    float_spec,
+)
 
 __all__ = [
     'InstrumentNode',
@@ -61,14 +83,6 @@ __all__ = [
     'main_gyrocompass',
 ]
 
-#: Groups of alternative parameters (MODELS.md section 4), as member lists.
-GROUPS = {
-    'gyrotachometer': {'tacho': [['H', 'J0', 'c', 'b'], ['T', 'xi', 'k']]},
-    'gyrostabilizer': {},
-    'gyropendulum': {},
-    'gyrocompass': {'k': [['k'], ['Tk']], 'n': [['n'], ['Tn']], 'zeta': [['zeta'], ['zeta_n']]},
-}
-
 _NODE_SPECS = [
     float_spec(
         'max_gap_s',
@@ -78,7 +92,29 @@ _NODE_SPECS = [
         0.0,
         low_open=True,
     ),
+    Spec(
+        'axis',
+        'x',
+        'body axis of the roll in roll/imu: the angle is the Z-Y-X Euler angle of the '
+        'orientation about it, the rate the angular_velocity on it (x, y or z)',
+    ),
+    float_spec(
+        'diagnostics_hz',
+        1.0,
+        'rate of the <node>/input status on /diagnostics (Hz, wall time)',
+        0.0,
+        1000.0,
+        low_open=True,
+    ),
+    float_spec(
+        'stale_s',
+        5.0,
+        'the input status is STALE after this long without a roll sample (s, wall time)',
+        0.0,
+        low_open=True,
+    ),
 ]
+_AXES = ('x', 'y', 'z')
 
 _ROLL_KEYS = ('form', 'variance', 'mu', 'lam', 'amplitude', 'omega', 'phase')
 
@@ -90,9 +126,24 @@ def instrument_specs(model):
     return [core_spec(n, p, member.get(n)) for n, p in cls.PARAMS.items()] + _NODE_SPECS
 
 
-def _angle_about_x(x, y, z, w):
-    """Roll angle of a quaternion (its Z-Y-X Euler angle of x, as msgs_util.euler_angle)."""
+# The Z-Y-X Euler angles of a quaternion, one sample at a time: the formulas of
+# msgs_util.euler_angle (vectorized there, for the replay), written out for the callback.
+def _roll(x, y, z, w):
     return math.atan2(2.0 * (w * x + y * z), w * w - x * x - y * y + z * z)
+
+
+def _pitch(x, y, z, w):
+    norm2 = w * w + x * x + y * y + z * z
+    if norm2 == 0.0 or not math.isfinite(norm2):
+        return math.nan
+    return math.asin(min(1.0, max(-1.0, 2.0 * (w * y - z * x) / norm2)))
+
+
+def _yaw(x, y, z, w):
+    return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
+
+
+_ANGLES = {'x': _roll, 'y': _pitch, 'z': _yaw}
 
 
 class InstrumentNode(Node):
@@ -143,11 +194,12 @@ class InstrumentNode(Node):
         )
         self._table = ParameterTable(self, instrument_specs(model), GROUPS[model])
         self._model_names = list(MODELS[model].PARAMS)
-        self._pending = None
         self.roll_info = None
+        self._last_ns = None  # stamp of the last roll sample received
         values, inst = self._build(self._table.values)
         self._pipe = InstrumentPipeline(inst, values['max_gap_s'], log=self._log)
         self.instrument = inst
+        self._set_axis(values['axis'])
         self._sub_params = self.create_subscription(
             String, ROLL_PARAMS, self._on_roll_params, QOS_LATCHED
         )
@@ -170,9 +222,29 @@ class InstrumentNode(Node):
             if model == 'gyrotachometer'
             else None
         )
-        self.add_pre_set_parameters_callback(self._table.pre_set)
-        self.add_on_set_parameters_callback(self._on_set)
-        self.add_post_set_parameters_callback(self._post_set)
+        self._record = ParamsRecordPublisher(
+            self,
+            'instrument',
+            self._table,
+            extra=lambda: {
+                'model': self.model,
+                'roll_params_topic': self._sub_params.topic_name,
+            },
+            after=lambda: self._last_ns,
+        )
+        self._record.publish()
+        self._health = InputHealth(
+            self.get_fully_qualified_name().lstrip('/') + HEALTH_SUFFIX,
+            self.get_fully_qualified_name(),
+            values['stale_s'],
+        )
+        self._rejections = dict.fromkeys(REJECTIONS + ('unsupported',), 0)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_timer = None
+        self._restart_health_timer(values['diagnostics_hz'])
+        self._callbacks = ParameterCallbacks(
+            self, self._table, self._build, self._apply, (InfiniteVarianceError, ValueError)
+        )
 
     @property
     def counts(self):
@@ -198,6 +270,8 @@ class InstrumentNode(Node):
         current roll when it is known and the instrument is defined there.
         """
         self._table.check(values)
+        if values['axis'] not in _AXES:
+            raise ParameterError('axis', values['axis'], "must be 'x', 'y' or 'z'")
         inst = make_instrument(self.model, ParameterTable.given(values, self._model_names))
         info = self.roll_info
         InstrumentPipeline.validate(
@@ -208,22 +282,51 @@ class InstrumentNode(Node):
         )
         return values, inst
 
-    def _on_set(self, params):
-        try:
-            self._pending = self._build(self._table.prospective(params))
-        except (ParameterError, InfiniteVarianceError, ValueError) as e:
-            self._pending = None
-            return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
-
-    def _post_set(self, params):
-        if self._pending is None:
-            return
-        (values, inst), self._pending = self._pending, None
-        self._table.commit(params)
+    def _apply(self, built, params):
+        values, inst = built
         self.instrument = inst
         self._pipe.configure(inst, values['max_gap_s'])
-        self.get_logger().info(f'parameters now {inst.as_dict()}')
+        self._set_axis(values['axis'])
+        self._health.stale_s = float(values['stale_s'])
+        if any(p.name == 'diagnostics_hz' for p in params):
+            self._restart_health_timer(values['diagnostics_hz'])
+        self._record.publish(changed=[p.name for p in params if p.name in self._table.specs])
+        self.get_logger().info(f'parameters now {inst.as_dict()}, axis {values["axis"]}')
+
+    def _set_axis(self, axis):
+        self.axis = axis
+        self._angle = _ANGLES[axis]
+        self._rate_index = _RATE + _AXES.index(axis)
+
+    # -- health -------------------------------------------------------------------
+    def _restart_health_timer(self, hz):
+        from rclpy.clock import Clock, ClockType
+
+        if self._diag_timer is not None:
+            self.destroy_timer(self._diag_timer)
+        self._diag_timer = self.create_timer(
+            1.0 / float(hz), self.publish_health, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    def health_status(self):
+        """The ``<node>/input`` status now: ``(name, level, message, hardware_id, values)``."""
+        extra = {'dt_s': math.nan if self._pipe.dt_s is None else self._pipe.dt_s,
+                 'axis': self.axis, 'model': self.model}
+        return self._health.status(self._pipe.counts, time.monotonic(), extra)
+
+    def publish_health(self):
+        """Publish the input status on ``/diagnostics`` now; returns the status tuple."""
+        st = self.health_status()
+        stamp = self.get_clock().now().nanoseconds
+        self._diag_pub.publish(serialize_diagnostic_array(stamp, [Status(*st)]))
+        return st
+
+    def _note_rejection(self, t_ns):
+        counts = self._pipe.counts
+        for k, seen in self._rejections.items():
+            if counts[k] != seen:
+                self._rejections[k] = counts[k]
+                self._health.rejected(k, t_ns)
 
     # -- roll ---------------------------------------------------------------------
     def _on_roll_params(self, msg):
@@ -239,17 +342,24 @@ class InstrumentNode(Node):
 
     # -- samples ------------------------------------------------------------------
     def _on_imu(self, raw):
+        self._health.sample(time.monotonic())
         try:
             t_ns, frame, d = decode_imu(raw)
         except (ValueError, struct.error) as e:
             self._pipe.malformed()
+            self._note_rejection(None)
             self.get_logger().warning(f'malformed Imu skipped: {e}', throttle_duration_sec=5.0)
             return
         if d[_OCOV0] == -1.0:  # REP-145: no orientation, the rate form
             angle = None
         else:
-            angle = _angle_about_x(d[0], d[1], d[2], d[3])
-        self._pipe.process_sample(t_ns, angle, d[_RATE], self._emit, frame)
+            angle = self._angle(d[0], d[1], d[2], d[3])
+        self._last_ns = t_ns
+        counts = self._pipe.counts
+        processed = counts['processed']
+        self._pipe.process_sample(t_ns, angle, d[self._rate_index], self._emit, frame)
+        if counts['processed'] == processed:
+            self._note_rejection(t_ns)
 
     def _emit(self, t_ns, frame, y):
         self._out.publish(self._js.encode(t_ns, frame, y))

@@ -42,7 +42,6 @@ import math
 from fractions import Fraction
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -56,7 +55,7 @@ from msgs_util.cdr import ImuCodec
 from msgs_util.convert import ns_to_stamp
 
 from ._common import QOS_CLOCK, QOS_DATA, QOS_LATCHED, ROLL_IMU, ROLL_PARAMS, roll_info_json, run
-from ._params import ParameterTable, Spec, float_array_spec, float_spec
+from ._params import ParameterCallbacks, ParameterTable, Spec, float_array_spec, float_spec
 
 __all__ = ['RollGeneratorNode', 'SPECS', 'main']
 
@@ -228,11 +227,8 @@ class RollGeneratorNode(Node):
         self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.published = 0
-        self._pending = None
         self._configure(self._build(self._table.values), new_stream=True)
-        self.add_pre_set_parameters_callback(self._table.pre_set)
-        self.add_on_set_parameters_callback(self._on_set)
-        self.add_post_set_parameters_callback(self._post_set)
+        self._callbacks = ParameterCallbacks(self, self._table, self._build, self._apply)
 
     # -- parameters ---------------------------------------------------------------
     def _build(self, values):
@@ -242,20 +238,9 @@ class RollGeneratorNode(Node):
         RollGenerator(roll, 1.0 / values['rate_hz'])  # checks the step
         return values, roll
 
-    def _on_set(self, params):
-        try:
-            self._pending = self._build(self._table.prospective(params))
-        except (ParameterError, ValueError) as e:
-            return SetParametersResult(successful=False, reason=str(e))
-        return SetParametersResult(successful=True)
-
-    def _post_set(self, params):
-        if self._pending is None:
-            return
-        pending, self._pending = self._pending, None
+    def _apply(self, built, params):
         names = {p.name for p in params}
-        self._table.commit(params)
-        self._configure(pending, new_stream=bool(names & set(_STREAM_KEYS)))
+        self._configure(built, new_stream=bool(names & set(_STREAM_KEYS)))
 
     def _configure(self, built, new_stream):
         values, roll = built
