@@ -21,10 +21,18 @@ Roll parameters (for the theory and the instruments' initial state): the bag's
 ``<ns>/roll/params`` when recorded (each record starts a new stream, as in the nodes); else
 ``--roll KEY=VALUE`` and the roll keys of ``--param-file`` (the section of
 ``<ns>/roll_generator``, e.g. ``/**``), with the step from ``rate_hz`` or from the first two
-stamps. Instrument parameters and the estimator's (``window_s``, ``max_gap_s``,
-``settle_s``, ``batch_factor``, ``limits``, ``publish_hz``) come from the same ROS 2
-parameter file, matched to the node names ``<ns>/<model>`` and ``/error_estimator`` as
-``--params-file`` matches them (wildcards ``*`` and ``**``); defaults are the nodes'.
+stamps.
+
+Instrument and estimator parameters (:mod:`gyro_nodes.replay_params`): the bag's
+``<ns>/<model>/params`` and ``/error_estimator/params`` records (what the live nodes
+published and the estimator recorded, :mod:`gyro_nodes.param_records`): their start values
+and every change during the run, applied at the samples where the live nodes applied them,
+so that the replay of a recorded run gives its statistics and counts. A value of the ROS 2
+parameter file (``--param-file``, sections matched to the node names ``<ns>/<model>`` and
+``/error_estimator`` as ``--params-file`` matches them, wildcards ``*`` and ``**``) overrides
+the bag's, at the start and in every change; what neither gives is the nodes' default. The
+output says which value came from where, and the replay writes its own records into
+``OUT_BAG``, so that a replay of it repeats the replay.
 
 ``gyro-errors roll-bag OUT`` writes a bag of roll alone (``roll/imu``, ``roll/params``) from
 the exact generator, as the roll generator node publishes it, with a fixed seed and start
@@ -48,15 +56,18 @@ from .cli_args import add_roll_arguments, exits_on_bag_errors, roll_params
 from .core.errors import ParameterError
 from .core.instruments import MODELS, make_instrument
 from .core.roll import RollGenerator, RollProcess
+from .param_records import ESTIMATOR_SETTINGS, params_record_json, rebuild_input, same_values
 from .pipeline import (
     STAT_FIELDS,
     EstimatorPipeline,
     InstrumentPipeline,
     RollInfo,
+    parse_limits,
     parse_roll_info,
     roll_info_json,
     spectrum_node_params,
 )
+from .replay_params import bag_records, estimator_plan, instrument_plan
 
 __all__ = ['ParamFile', 'ReplayResult', 'replay_bag', 'write_roll_bag', 'configure', 'run',
            'configure_roll_bag', 'run_roll_bag', 'DEFAULT_T0_NS']
@@ -66,8 +77,6 @@ _NS = 1_000_000_000
 DEFAULT_T0_NS = 1_700_000_000 * _NS
 _ROLL_PARAM_KEYS = ('form', 'variance', 'mu', 'lam', 'nu', 'amplitude', 'omega', 'phase',
                     'noise_variance')
-_ESTIMATOR_DEFAULTS = {'window_s': 600.0, 'max_gap_s': 1.0, 'settle_s': 0.0,
-                       'batch_factor': 20.0, 'limits': [], 'publish_hz': 1.0}
 _IMU = 'sensor_msgs/msg/Imu'
 _STRING = 'std_msgs/msg/String'
 _JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -178,6 +187,8 @@ class _Ship:
     payloads: list = field(default_factory=list)
     pending_out: dict = field(default_factory=dict)   # model -> [t, Y] not yet estimated
     roll_info: object = None
+    axes: dict = field(default_factory=dict)          # model -> axis of its roll
+    changes: dict = field(default_factory=dict)       # model -> [(after_ns, inst, values)]
 
 
 @dataclass
@@ -199,6 +210,10 @@ class ReplayResult:
     roll_s : float
         Roll time covered (last stamp - first stamp).
     out : str
+    params : dict
+        Node -> ``{'values', 'sources', 'changes'}``: the start values of its parameters,
+        where each came from (``bag``, ``file``, ``default``, ``command line``) and the number
+        of changes replayed.
     """
 
     summaries: dict
@@ -209,6 +224,7 @@ class ReplayResult:
     roll_s: float
     out: str
     theory: dict = None     # '<ns>/<model>/<channel>' -> theory_source, predicted_std, ...
+    params: dict = field(default_factory=dict)
 
 
 def _label(ns, model):
@@ -302,7 +318,7 @@ def _rows(payloads):
     return [bytes(p) for p in payloads]
 
 
-def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=None,
+def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=None,
                roll=None, publish_hz=None, copy_input=False, chunk_s=1.0, block=65536,
                progress=None):
     """Replay the roll of ``bag`` through the instruments and the estimator into ``out``.
@@ -315,7 +331,9 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
         The output bag directory (must not exist, or be empty).
     imu_topic : str, optional
         The Imu topic of the roll (default: every ``roll/imu``; see the module notes).
-    axis : {'x', 'y', 'z'}
+    axis : {'x', 'y', 'z'}, optional
+        The body axis of the roll for every instrument; default: each instrument's recorded
+        ``axis`` (parameter file, bag record), else ``x``.
     models : sequence of str, optional
         Default: for each roll topic, the instruments whose ``<ns>/<model>/output`` the bag
         holds, else the four models (the gyrotachometer alone under rate-only roll).
@@ -350,19 +368,10 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
     from msgs_util import BagReader, BagWriter, decode_imu_batch, encode_joint_state_batch
     from msgs_util.convert import _axis
 
-    _axis(axis)
+    if axis is not None:
+        _axis(axis)
     wall0 = time.perf_counter()
     params = param_file if isinstance(param_file, ParamFile) else ParamFile(param_file)
-    est_p = dict(_ESTIMATOR_DEFAULTS)
-    est_p.update({k: v for k, v in params.params_for('/error_estimator').items()
-                  if k in _ESTIMATOR_DEFAULTS})
-    hz = float(publish_hz if publish_hz is not None else est_p['publish_hz'])
-    if not (math.isfinite(hz) and hz > 0):
-        raise ParameterError('publish_hz', hz, 'must be a finite number > 0')
-    period_ns = max(1, int(round(_NS / hz)))
-    estimator = EstimatorPipeline(
-        est_p['window_s'], est_p['max_gap_s'], est_p['settle_s'], est_p['batch_factor'],
-        list(est_p['limits']))
     if models is not None:
         for m in models:
             if m not in MODELS:
@@ -371,6 +380,20 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
     reader = BagReader(bag)
     try:
         roll_topics, types = _find_roll_topics(reader.topics(), imu_topic)
+        records = bag_records(reader, types)
+        est_node = next((n for n, recs in records.items()
+                         if recs[0][1].kind == 'error_estimator'), '/error_estimator')
+        est_plan = estimator_plan(params.params_for(est_node), records.get(est_node, ()))
+        est_p = est_plan.values
+        hz = float(publish_hz if publish_hz is not None else est_p['publish_hz'])
+        if not (math.isfinite(hz) and hz > 0):
+            raise ParameterError('publish_hz', hz, 'must be a finite number > 0')
+        period_ns = max(1, int(round(_NS / hz)))
+        estimator = EstimatorPipeline(
+            est_p['window_s'], est_p['max_gap_s'], est_p['settle_s'], est_p['batch_factor'],
+            list(est_p['limits']))
+        plans = {est_node: est_plan}
+        est_changes = {}
         ships = {}
         for topic in roll_topics:
             ns = _namespace(topic)
@@ -386,24 +409,50 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
                 chosen = ['gyrotachometer'] if rate_only else list(MODELS)
             for model in chosen:
                 node = f'{ns}/{model}'
-                p = params.params_for(node)
-                values = _floats(p, MODELS[model].PARAMS)
-                inst = make_instrument(model, values)
-                ship.instruments[model] = InstrumentPipeline(inst, float(p.get('max_gap_s', 1.0)))
-                inp = estimator.add_input(_label(ns, model), node)
+                plan = instrument_plan(model, params.params_for(node), records.get(node, ()))
+                if axis is not None:
+                    plan.values['axis'], plan.sources['axis'] = axis, 'command line'
+                plans[node] = plan
+                values = {k: plan.values[k] for k in MODELS[model].PARAMS}
+                inst = _make(model, values)
+                ship.instruments[model] = InstrumentPipeline(inst, plan.values['max_gap_s'])
+                ship.axes[model] = _axis_of(plan.values)
+                label = _label(ns, model)
+                inp = estimator.add_input(label, node)
                 inp.set_model(model, values)
                 ship.inputs[model] = inp
                 ship.values[model] = values
                 ship.pending_out[model] = []
+                ship.changes[model] = []
+                est_changes[label] = []
+                for after, at, v in plan.changes:
+                    if axis is not None:
+                        v['axis'] = axis
+                    mv = {k: v[k] for k in MODELS[model].PARAMS}
+                    ship.changes[model].append((after, _make(model, mv), v))
+                    est_changes[label].append((at, _values_change(ship, model, mv)))
             if ship.params_topic is None:
-                _roll_without_params(reader, ship, params, roll, axis)
+                _roll_without_params(reader, ship, params, roll,
+                                     axis or next(iter(ship.axes.values()), 'x'))
             ships[topic] = ship
         by_params = {s.params_topic: s for s in ships.values() if s.params_topic}
+        settings = dict(est_p)
+        for after, values in est_plan.changes:
+            changed = any(values[k] != settings[k] for k in ESTIMATOR_SETTINGS)
+            settings = values
+            for label in est_changes:
+                est_changes[label].append(
+                    (after.get(label), _settings_change(estimator, ships, label, values, changed)))
+        for label, changes in est_changes.items():
+            changes.sort(key=lambda c: -(2**63) if c[0] is None else c[0])
+            while changes and changes[0][0] is None:     # before the first sample
+                changes.pop(0)[1]()
 
         writer = BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
                            custom_data={'gyro_nodes': 'replay'})
         output = _Output(writer)
         try:
+            _write_records(output, reader, ships, plans, est_node)
             if copy_input:
                 for ship in ships.values():
                     output.topic(ship.imu_topic, _IMU, _qos_of(reader, ship.imu_topic))
@@ -422,8 +471,11 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
                      'count': 0}
             total = sum(t.count for t in reader.topics() if t.name in ships)
 
+            state['changes'] = est_changes
+            state['taken'] = {}
+
             def flush():
-                _flush(ships, estimator, output, state, period_ns, axis, copy_input,
+                _flush(ships, estimator, output, state, period_ns, copy_input,
                        decode_imu_batch, encode_joint_state_batch)
                 if progress is not None:
                     progress(state['count'], total)
@@ -460,11 +512,87 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
         reader.close()
     roll_s = (0.0 if state['first_t'] is None
               else (state['last_t'] - state['first_t']) * 1e-9)
+    described = {node: {'values': dict(p.values), 'sources': dict(p.sources),
+                        'changes': len(p.changes)} for node, p in plans.items()}
     from .identify_cli import replay_theory
 
     return ReplayResult(summaries, instruments, state['count'], dict(output.written),
                         time.perf_counter() - wall0, roll_s, os.fspath(out),
-                        replay_theory(ships, summaries))
+                        replay_theory(ships, summaries), described)
+
+
+def _make(model, values):
+    return make_instrument(model, {k: v for k, v in values.items()
+                                   if not (isinstance(v, float) and math.isnan(v))})
+
+
+def _axis_of(values):
+    from msgs_util.convert import _axis
+
+    axis = str(values['axis'])
+    try:
+        _axis(axis)
+    except ValueError:
+        raise ParameterError('axis', axis, "must be 'x', 'y' or 'z'") from None
+    return axis
+
+
+def _values_change(ship, model, values):
+    """The estimator input's side of an instrument's change (as the node applies it)."""
+    def apply():
+        inp = ship.inputs[model]
+        if not same_values(inp.values, values):
+            inp.set_values(values)
+    return apply
+
+
+def _settings_change(estimator, ships, label, values, rebuild):
+    """A change of the estimator's settings, for input ``label`` (as the node applies it)."""
+    def apply():
+        estimator.limits = parse_limits(values['limits'])
+        if not rebuild:
+            return
+        new = rebuild_input(estimator.inputs[label], values)
+        estimator.inputs[label] = new
+        for ship in ships.values():
+            for model, inp in ship.inputs.items():
+                if inp.label == label:
+                    ship.inputs[model] = new
+    return apply
+
+
+def _write_records(output, reader, ships, plans, est_node):
+    """The ``<node>/params`` records of the replay's nodes: the values it used (start values
+    just before the first roll sample, each change at the sample it took effect at)."""
+    from std_msgs.msg import String
+
+    from msgs_util import serialize_message
+
+    first = next(iter(reader.read_raw(list(ships))), None)
+    t0 = (first.log_time_ns if first is not None else 1) - 1
+
+    def write(topic, text, t):
+        output.topic(topic, _STRING, _QOS_LATCHED)
+        output.add(topic, [t], [serialize_message(String(data=text))])
+
+    for ship in ships.values():
+        for model in ship.instruments:
+            node = f'{ship.ns}/{model}'
+            plan = plans[node]
+            extra = {'model': model, 'roll_params_topic': f'{ship.ns}/roll/params'}
+            write(f'{node}/params', params_record_json(node, 'instrument', plan.values, seq=0,
+                                                       after_ns=None, **extra), t0)
+            for k, (after, at, v) in enumerate(plan.changes, 1):
+                write(f'{node}/params', params_record_json(node, 'instrument', v, seq=k,
+                                                           after_ns=after, **extra), at)
+    plan = plans[est_node]
+    write(f'{est_node}/params', params_record_json(est_node, 'error_estimator', plan.values,
+                                                   seq=0, after_ns={}), t0)
+    for k, (after, v) in enumerate(plan.changes, 1):
+        t = max([a for a in after.values() if a is not None], default=t0)
+        write(f'{est_node}/params', params_record_json(est_node, 'error_estimator', v, seq=k,
+                                                       after_ns=after), t)
+    output.flush()
 
 
 def _qos_of(reader, topic, default=None):
@@ -525,7 +653,57 @@ def _apply_roll_params(ship, data):
     _set_roll(ship, info)
 
 
-def _flush(ships, estimator, output, state, period_ns, axis, copy_input, decode, encode):
+def _instrument_block(ship, model, t, roll_of, rate_only):
+    """Run one instrument on a block of roll, its recorded changes applied after their
+    samples (``after_ns``); returns ``(index, outputs)`` as ``process_block``."""
+    pipe = ship.instruments[model]
+    changes = ship.changes[model]
+    parts, i, n = [], 0, t.size
+    while True:
+        k = n
+        if changes:
+            k = i + int(np.searchsorted(t[i:], changes[0][0], 'right'))
+        if k > i:
+            angle, rate = roll_of(ship.axes[model])
+            idx, Y = pipe.process_block(t[i:k], rate[i:k], angle[i:k], rate_only[i:k])
+            parts.append((idx + i, Y))
+        i = k
+        if i >= n:
+            break
+        _, inst, values = changes.pop(0)     # a sample after the change: apply it first
+        pipe.configure(inst, values['max_gap_s'])
+        ship.axes[model] = _axis_of(values)
+    if len(parts) == 1:
+        return parts[0]
+    p = len(pipe.channels)
+    return (np.concatenate([q[0] for q in parts]) if parts else np.zeros(0, dtype=np.int64),
+            np.concatenate([q[1] for q in parts]).reshape(-1, p) if parts
+            else np.zeros((0, p)))
+
+
+def _feed(estimator, state, label, t, Y, lo, hi):
+    """Take outputs ``lo:hi`` of input ``label`` into the estimator, applying its changes by
+    the rule of :class:`gyro_nodes.param_records.ChangeQueue`."""
+    changes = state['changes'].get(label, [])
+    taken = state['taken']
+    while True:
+        k = hi
+        if changes:
+            k = max(lo, min(hi, lo + int(np.searchsorted(t[lo:hi], changes[0][0], 'right'))))
+        if k > lo:
+            estimator.inputs[label].process_block(t[lo:k], Y[lo:k])
+            taken[label] = int(t[k - 1])
+            lo = k
+        if not changes:
+            return
+        last = taken.get(label)
+        if (last is not None and last >= changes[0][0]) or lo < hi:
+            changes.pop(0)[1]()
+            continue
+        return
+
+
+def _flush(ships, estimator, output, state, period_ns, copy_input, decode, encode):
     """Simulate the pending roll of every ship, estimate, publish, queue the outputs."""
     from msgs_util import imu_batch_to_roll
 
@@ -537,13 +715,21 @@ def _flush(ships, estimator, output, state, period_ns, axis, copy_input, decode,
         ship.payloads, ship.log_t = [], []
         state['count'] += len(payloads)
         batch = decode(payloads, frame_ids=False)
-        t, angle, rate = imu_batch_to_roll(batch, axis)
+        rolls = {}
+
+        def roll_of(ax, batch=batch, rolls=rolls):
+            if ax not in rolls:
+                rolls[ax] = imu_batch_to_roll(batch, ax)
+            return rolls[ax][1:]
+
+        t = batch.stamp_ns
+        rate = roll_of(next(iter(ship.axes.values()), 'x'))[1]
         rate_only = batch.orientation_covariance[:, 0] == -1.0
         frames = _frames(payloads)
         if copy_input:
             output.add(ship.imu_topic, log_t, _rows(payloads))
         for model, pipe in ship.instruments.items():
-            idx, Y = pipe.process_block(t, rate, angle, rate_only)
+            idx, Y = _instrument_block(ship, model, t, roll_of, rate_only)
             if not idx.size:
                 continue
             t_out = t[idx]
@@ -569,21 +755,21 @@ def _flush(ships, estimator, output, state, period_ns, axis, copy_input, decode,
             if parts:
                 t_o = np.concatenate([p[0] for p in parts])
                 Y_o = np.concatenate([p[1] for p in parts])
-                outs.append([estimator.inputs[_label(ship.ns, model)], t_o, Y_o, 0])
+                outs.append([_label(ship.ns, model), t_o, Y_o, 0])
                 parts.clear()
     while state['next_pub'] <= state['last_t']:
         p = state['next_pub']
         for o in outs:
             k = int(np.searchsorted(o[1], p, 'right'))
             if k > o[3]:
-                o[0].process_block(o[1][o[3]:k], o[2][o[3]:k])
+                _feed(estimator, state, o[0], o[1], o[2], o[3], k)
                 o[3] = k
         _publish(estimator, output, p)
         state['last_pub'] = p
         state['next_pub'] = p + period_ns
     for o in outs:
         if o[1].size > o[3]:
-            o[0].process_block(o[1][o[3]:], o[2][o[3]:])
+            _feed(estimator, state, o[0], o[1], o[2], o[3], o[1].size)
     output.flush()
 
 
@@ -718,8 +904,9 @@ def configure(p):
     p.add_argument('--out', required=True, metavar='OUT_BAG', help='output bag directory')
     p.add_argument('--imu-topic', metavar='TOPIC', help='the Imu topic of the roll (default: '
                    'every roll/imu); any sensor_msgs/Imu, e.g. a real IMU')
-    p.add_argument('--axis', choices=('x', 'y', 'z'), default='x',
-                   help='body axis of the roll: Euler angle and angular velocity (default x)')
+    p.add_argument('--axis', choices=('x', 'y', 'z'),
+                   help='body axis of the roll: Euler angle and angular velocity (default: '
+                   "each instrument's recorded axis, else x)")
     p.add_argument('--models', nargs='+', metavar='MODEL', choices=list(MODELS),
                    help='instruments to run (default: those recorded in the bag, else all '
                    'four; the gyrotachometer alone under rate-only roll)')
@@ -761,11 +948,34 @@ def _table(result):
     lines = ['  '.join(h.ljust(w) for h, w in zip(head, widths))]
     lines.append('-' * len(lines[0]))
     lines += ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines += ['', 'parameters (start values; from the bag, the parameter file or the defaults):']
+    lines += _params_lines(result.params)
     speed = result.roll_s / result.seconds if result.seconds > 0 else math.inf
     lines += ['', f'{result.roll_messages} roll messages, {result.roll_s:.0f} s of roll in '
               f'{result.seconds:.2f} s ({speed:.0f} x real time); wrote '
               f'{sum(result.written.values())} messages to {result.out}']
     return '\n'.join(lines)
+
+
+def _params_lines(params):
+    """One line per node and source: ``node  bag: a=1, b=2``."""
+    lines = []
+    for node, d in params.items():
+        by = {}
+        for k, v in d['values'].items():
+            by.setdefault(d['sources'].get(k, 'default'), []).append(f'{k}={_fmt_value(v)}')
+        for source in ('bag', 'file', 'command line', 'default'):
+            if source in by:
+                lines.append(f'  {node}  {source}: {", ".join(by[source])}')
+        if d['changes']:
+            lines.append(f'  {node}  {d["changes"]} change(s) during the run, from the bag')
+    return lines
+
+
+def _fmt_value(v):
+    if isinstance(v, float):
+        return 'nan' if math.isnan(v) else f'{v:.6g}'
+    return str(v)
 
 
 def _jsonable(x):
@@ -789,7 +999,10 @@ def run(args):
                      for k, v in result.summaries.items()}
         doc = {'summaries': summaries, 'instruments': result.instruments,
                'roll_messages': result.roll_messages, 'written': result.written,
-               'seconds': result.seconds, 'roll_s': result.roll_s, 'out': result.out}
+               'seconds': result.seconds, 'roll_s': result.roll_s, 'out': result.out,
+               'params': {node: {'values': {k: _jsonable(v) for k, v in d['values'].items()},
+                                 'sources': d['sources'], 'changes': d['changes']}
+                          for node, d in result.params.items()}}
         print(json.dumps(_jsonable(doc), allow_nan=False))
     else:
         print(_table(result))

@@ -189,7 +189,17 @@ def test_replay_with_a_parameter_file_and_models(roll_bag, tmp_path):
     assert d['theory_std'] == pytest.approx(2.089e-5, rel=1e-3)      # a_H = 0.006: MODELS.md
     assert res.written['/diagnostics'] == int(DURATION_S * 0.5)
     assert set(res.written) == {'/gyropendulum/output', '/diagnostics',
-                                '/estimator/gyropendulum/alpha', '/estimator/gyropendulum/beta'}
+                                '/estimator/gyropendulum/alpha', '/estimator/gyropendulum/beta',
+                                '/gyropendulum/params', '/error_estimator/params'}
+    # where each value came from: this roll bag holds no parameter records
+    pend, est = res.params['/gyropendulum'], res.params['/error_estimator']
+    assert pend['sources']['a_H'] == 'file' and pend['values']['a_H'] == 0.006
+    assert pend['sources']['max_gap_s'] == 'file' and pend['sources']['n_H'] == 'default'
+    assert est['sources']['settle_s'] == 'file' and est['sources']['window_s'] == 'default'
+    # the replay wrote what it used: its own replay needs no parameter file
+    again = replay_bag(res.out, tmp_path / 'again')
+    assert again.params['/gyropendulum']['sources']['a_H'] == 'bag'
+    assert again.summaries == res.summaries
 
 
 def test_param_file_matching(tmp_path):
