@@ -480,6 +480,12 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                 if progress is not None:
                     progress(state['count'], total)
 
+            # the first roll/params of each ship before any sample: a recorder may have
+            # logged it after the stream's first samples (log time = t0_ns = their stamp)
+            for topic, ship in by_params.items():
+                first = next(iter(reader.read_raw([topic])), None)
+                if first is not None:
+                    _apply_roll_params(ship, first.data)
             wanted = list(ships) + list(by_params)
             pending = 0
             for topic, log_times, datas in reader.read_raw_runs(wanted):  # runs of a topic

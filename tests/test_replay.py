@@ -183,14 +183,15 @@ def test_replay_with_a_parameter_file_and_models(roll_bag, tmp_path):
         '/error_estimator:\n  ros__parameters:\n    settle_s: 5.0\n    publish_hz: 0.5\n'
         "    limits: ['gyropendulum/alpha: error_std=1.0e-9']\n")
     res = replay_bag(roll_bag, tmp_path / 'out', models=['gyropendulum'],
-                     param_file=str(yaml_path))
+                     param_file=str(yaml_path), copy_input=True)
     d = res.summaries['gyropendulum/alpha']
     assert d['samples'] == N - 100 and d['settling'] == 100 and d['level'] == 2
     assert d['theory_std'] == pytest.approx(2.089e-5, rel=1e-3)      # a_H = 0.006: MODELS.md
     assert res.written['/diagnostics'] == int(DURATION_S * 0.5)
     assert set(res.written) == {'/gyropendulum/output', '/diagnostics',
                                 '/estimator/gyropendulum/alpha', '/estimator/gyropendulum/beta',
-                                '/gyropendulum/params', '/error_estimator/params'}
+                                '/gyropendulum/params', '/error_estimator/params',
+                                '/roll/imu', '/roll/params'}
     # where each value came from: this roll bag holds no parameter records
     pend, est = res.params['/gyropendulum'], res.params['/error_estimator']
     assert pend['sources']['a_H'] == 'file' and pend['values']['a_H'] == 0.006

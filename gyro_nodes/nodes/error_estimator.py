@@ -349,6 +349,7 @@ class _Input:
         self.changes = ChangeQueue()
         self.last_ns = None  # stamp of the last output taken in
         self.last_wall = None  # time.monotonic() of the last output received
+        self.messages = 0  # outputs received, over every rebuild of the pipeline
         self.health = None  # the instrument's <instrument>/input status, as received
         self._record = None  # the last params record received (its text)
         self._unlogged = []  # params records waiting for the first sample's stamp
@@ -490,6 +491,7 @@ class _Input:
     # -- samples ------------------------------------------------------------------------
     def on_message(self, raw):
         self.last_wall = time.monotonic()
+        self.messages += 1
         bag = self.node._bag
         try:
             t_ns, names, pos = decode_joint_state(raw)

@@ -223,7 +223,7 @@ class InProcessSuite:
         if any(i.counts['received'] < feeds.get(i.get_namespace(), 0) for i in self.instruments):
             return False
         return all(
-            inp.counts['received'] >= processed.get(inp.instrument_node, 0)
+            inp.messages >= processed.get(inp.instrument_node, 0)
             for est in self.estimators
             for inp in est.inputs.values()
         )

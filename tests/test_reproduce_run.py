@@ -1,0 +1,96 @@
+"""A recorded run replays to its own statistics: the bag holds every parameter that shaped it.
+
+The demo's two ships run in one process with the demo's non-default parameters (the
+pendulum's ``a_H = 0.006``, the estimator's ``settle_s = 5``) and two changes during the run
+(the pendulum's ``a_H``, then the estimator's ``settle_s``), recorded by the estimator;
+``replay_bag`` of that bag, with no parameter file, gives the live run's final statistics to
+1e-9 and its counts exactly.
+"""
+
+import math
+
+import pytest
+
+DURATION_S = 600.0
+RATE_HZ = 20.0
+
+
+def _compare(live, offline):
+    assert live.keys() == offline.keys()
+    for name, d in offline.items():
+        for key, v in d.items():
+            w = live[name][key]
+            if key == 'message':
+                continue
+            if isinstance(v, float) and math.isnan(v):
+                assert math.isnan(w), (name, key, w)
+            elif isinstance(v, float):
+                # the same samples through the same pipelines: a block is summed by a
+                # two-pass formula, a sample by Welford's update; they agree to rounding
+                scale = max(abs(v), d['std']) if 'mean' in key else abs(v)
+                assert abs(v - w) <= 1e-9 * scale, (name, key, v, w)
+            else:
+                assert v == w, (name, key, v, w)
+
+
+@pytest.mark.slow
+def test_replay_of_a_recorded_demo_run_with_changes_gives_its_statistics(tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from gyro_nodes.nodes.demo import demo_specs
+    from gyro_nodes.nodes.suite import InProcessSuite
+    from gyro_nodes.replay import replay_bag
+
+    bag = tmp_path / 'run'
+    context = Context()
+    rclpy.init(context=context, args=[])
+    suite = None
+    try:
+        suite = InProcessSuite(
+            demo_specs(RATE_HZ, 3, DURATION_S, False, out=str(bag)), context, sim_time=True
+        )
+        assert suite.wait_ready(30.0)
+        est = suite.estimators[0]
+        assert suite.spin_until(lambda: est.recording_ready, 10.0)
+        pendulum = next(i for i in suite.instruments if i.model == 'gyropendulum')
+        gen = next(g for g in suite.generators if g.get_namespace() == '/roitenberg')
+        n = int(DURATION_S * RATE_HZ)
+        done = []
+
+        def tick():  # the changes, mid-run, from the executor thread
+            if not done and gen.published >= n // 3:
+                assert pendulum.set_parameters([Parameter('a_H', value=0.008)])[0].successful
+                done.append('a_H')
+            elif len(done) == 1 and gen.published >= 2 * n // 3:
+                assert est.set_parameters([Parameter('settle_s', value=2.0)])[0].successful
+                done.append('settle_s')
+
+        assert suite.run(timeout_s=300.0, on_tick=tick)
+        assert done == ['a_H', 'settle_s']
+        est.publish_now()
+        live = est.summaries()
+        counts = {i.get_fully_qualified_name(): dict(i.counts) for i in suite.instruments}
+    finally:
+        if suite is not None:
+            suite.close()
+        rclpy.try_shutdown(context=context)
+
+    res = replay_bag(bag, tmp_path / 'replayed')
+    # the parameters came from the bag, with their changes
+    pend = res.params['/roitenberg/gyropendulum']
+    assert pend['sources']['a_H'] == 'bag' and pend['values']['a_H'] == 0.006
+    assert pend['changes'] == 1
+    est_p = res.params['/error_estimator']
+    assert est_p['sources']['settle_s'] == 'bag' and est_p['values']['settle_s'] == 5.0
+    assert est_p['changes'] == 1
+    # the instruments saw the recorded roll as the live ones did
+    for node, c in counts.items():
+        assert res.instruments[node]['processed'] == c['processed'], node
+        assert res.instruments[node]['restarts'] == c['restarts'], node
+    _compare(live, res.summaries)
+    d = res.summaries['roitenberg/gyropendulum/alpha']
+    # the theory is the changed pendulum's (a_H = 0.008), not the default one's
+    assert d['theory_std'] != pytest.approx(2.089e-5, rel=1e-3)
+    assert 0 < d['samples'] < n // 3 + 1  # counted from the estimator's change on
