@@ -13,7 +13,9 @@ and one error estimator on all five outputs. Unless ``--realtime``, the generato
 drivers (``realtime: false``): ``roitenberg/roll_generator`` publishes ``/clock``, the
 estimator runs on it (``use_sim_time``), and the roll goes as fast as the EventsExecutor
 takes it. At the end a table gives, per channel, the empirical std with its 95 % interval,
-the theory, the paper's printed value where there is one, and their ratio.
+the theory, the paper's printed value where there is one, and their ratio; a second one the
+instruments' input statuses (``<instrument>/input`` on ``/diagnostics``: samples received,
+processed, rejected by reason, missed, restarts).
 
 ``config/demo.yaml`` holds the same parameters for the separate executables.
 
@@ -24,7 +26,15 @@ import math
 import sys
 import time
 
-__all__ = ['configure', 'run_demo', 'demo_specs', 'PAPER', 'DEFAULT_DURATION_S', 'DEFAULT_RATE_HZ']
+__all__ = [
+    'configure',
+    'run_demo',
+    'demo_specs',
+    'health_table',
+    'PAPER',
+    'DEFAULT_DURATION_S',
+    'DEFAULT_RATE_HZ',
+]
 
 DEFAULT_DURATION_S = 3600.0
 DEFAULT_RATE_HZ = 20.0
@@ -250,6 +260,59 @@ def _table(summaries):
     return out + [''] + notes
 
 
+def _final_health(suite, est, timeout_s=5.0):
+    """Have every instrument publish its input status now, and wait for the estimator to
+    hold them all (the statuses it shows are what it received on ``/diagnostics``)."""
+    want = {i.get_fully_qualified_name(): i.counts['received'] for i in suite.instruments}
+    for inst in suite.instruments:
+        inst.publish_health()
+
+    def received():
+        got = {h['hardware_id']: h.get('received') for h in est.health().values() if h}
+        return all(got.get(node) == n for node, n in want.items())
+
+    suite.spin_until(received, timeout_s)
+    return est.health()
+
+
+_HEALTH_KEYS = (
+    'received',
+    'processed',
+    'nonfinite',
+    'out_of_order',
+    'duplicate',
+    'gap',
+    'malformed',
+    'missed',
+    'unsupported',
+    'restarts',
+)
+_LEVEL_NAMES = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+
+
+def health_table(health):
+    """Lines of the instruments' input table (their ``<instrument>/input`` statuses)."""
+    head = ['instrument input', *_HEALTH_KEYS, 'last reason', 'level']
+    rows = []
+    for label, h in health.items():
+        if h is None:
+            rows.append([label, *['-'] * len(_HEALTH_KEYS), '-', 'no status received'])
+            continue
+        rows.append(
+            [
+                label,
+                *[str(h.get(k, '-')) for k in _HEALTH_KEYS],
+                h.get('last_reason') or '-',
+                _LEVEL_NAMES.get(h['level'], '?'),
+            ]
+        )
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
+    line = '  '.join(c.ljust(w) for c, w in zip(head, widths))
+    return [line, '-' * len(line)] + [
+        '  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows
+    ]
+
+
 def run_demo(args):
     """Run the demo; returns the exit code (0, or 1 if a theory is outside its interval)."""
     import os
@@ -293,6 +356,7 @@ def run_demo(args):
         progress.show(min(g.published for g in gens) / args.rate, final=True)
         est.publish_now()
         summaries = est.summaries()
+        health = _final_health(suite, est)
         if est.bag is not None:
             recorded = est.bag
     finally:
@@ -300,6 +364,7 @@ def run_demo(args):
             suite.close()  # destroys the estimator: its bag is finished
         rclpy.try_shutdown(context=context)
     print('\n'.join(_table(summaries)))
+    print('\n' + '\n'.join(health_table(health)))
     if recorded is not None:
         print(f'\nbag: {args.out} ({recorded.message_count} messages)')
     bad = [

@@ -310,8 +310,11 @@ class InstrumentNode(Node):
 
     def health_status(self):
         """The ``<node>/input`` status now: ``(name, level, message, hardware_id, values)``."""
-        extra = {'dt_s': math.nan if self._pipe.dt_s is None else self._pipe.dt_s,
-                 'axis': self.axis, 'model': self.model}
+        extra = {
+            'dt_s': math.nan if self._pipe.dt_s is None else self._pipe.dt_s,
+            'axis': self.axis,
+            'model': self.model,
+        }
         return self._health.status(self._pipe.counts, time.monotonic(), extra)
 
     def publish_health(self):
