@@ -61,23 +61,40 @@ def test_sample_bags_are_small():
     assert size < 6 * 2**20
 
 
-def test_replaying_a_sample_bag_gives_its_statistics(tmp_path):
-    bag = BAGS / 'roitenberg_angle'
-    res = replay_bag(
-        bag,
-        tmp_path / 'out',
-        models=['gyrostabilizer', 'gyropendulum', 'gyrocompass'],
-        param_file=ParamFile(str(REPO / 'config' / 'demo.yaml')),
-    )
+@pytest.mark.parametrize('name', NAMES)
+def test_replaying_a_sample_bag_gives_its_statistics(tmp_path, name):
+    """The bag alone: its instruments and their parameters come from its params records."""
+    bag = BAGS / name
+    res = replay_bag(bag, tmp_path / 'out')
     stats, diag = _final(bag)
-    for name, d in res.summaries.items():
+    assert {f'/estimator/{n}' for n in res.summaries} == set(stats)
+    for n, d in res.summaries.items():
         np.testing.assert_allclose(
-            stats[f'/estimator/{name}'], [d[k] for k in STAT_FIELDS], rtol=1e-12, atol=0
+            stats[f'/estimator/{n}'], [d[k] for k in STAT_FIELDS], rtol=1e-12, atol=0
         )
-        assert diag[name]['samples'] == str(d['samples'])
-    d = res.summaries['roitenberg/gyropendulum/alpha']
-    assert d['ci95_variance_low'] <= d['theory_variance'] <= d['ci95_variance_high']
-    assert not math.isnan(d['theory_std'])
+        assert diag[n]['samples'] == str(d['samples'])
+    assert all(set(p['sources'].values()) == {'bag'} for p in res.params.values())
+    if name == 'roitenberg_angle':
+        d = res.summaries['roitenberg/gyropendulum/alpha']
+        assert res.params['/roitenberg/gyropendulum']['values']['a_H'] == 0.006
+        assert d['ci95_variance_low'] <= d['theory_variance'] <= d['ci95_variance_high']
+        assert not math.isnan(d['theory_std'])
+        assert d['settling'] == 50  # the estimator's settle_s = 5 of demo.yaml, at 10 Hz
+
+
+def test_a_parameter_file_overrides_a_sample_bag(tmp_path):
+    bag = BAGS / 'roitenberg_angle'
+    path = tmp_path / 'p.yaml'
+    path.write_text('/roitenberg/gyropendulum:\n  ros__parameters:\n    a_H: 0.004\n')
+    res = replay_bag(bag, tmp_path / 'out', models=['gyropendulum'], param_file=str(path))
+    p = res.params['/roitenberg/gyropendulum']
+    assert p['sources']['a_H'] == 'file' and p['values']['a_H'] == 0.004
+    assert p['sources']['x_H'] == 'bag'
+    assert res.params['/error_estimator']['sources']['settle_s'] == 'bag'
+    _, diag = _final(bag)
+    stored = float(diag['roitenberg/gyropendulum/alpha']['theory_std'])
+    got = res.summaries['roitenberg/gyropendulum/alpha']['theory_std']
+    assert abs(got / stored - 1) > 0.01  # another pendulum, another theory
 
 
 @pytest.mark.slow
