@@ -213,3 +213,68 @@ def test_instrument_records_its_parameters_and_reports_its_input(
     for _ in range(3):
         ros_executor.spin_once(timeout_sec=0.05)
     assert len(records) == 2
+
+
+def test_estimator_applies_an_instrument_change_at_its_sample_and_records_where(
+    ros_context, ros_executor, spin_until, unique_topic, tmp_path
+):
+    """An early record waits for its sample; a late one applies at once; the bag logs each
+    at the stamp it took effect after (what the replay applies it at)."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from gyro_nodes.core.instruments import MODELS
+    from gyro_nodes.nodes._common import QOS_DATA, QOS_LATCHED, roll_info_json
+    from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
+    from msgs_util import BagReader, arrays_to_joint_state
+
+    ns = f'/{unique_topic}'
+    est = ErrorEstimatorNode(context=ros_context, namespace=ns, parameter_overrides=[
+        _param('inputs', ['gyrostabilizer/output']), _param('bag_path', str(tmp_path / 'b'))])
+    tap = Node('tap', namespace=ns, context=ros_context)
+    for n in (est, tap):
+        ros_executor.add_node(n)
+    records = tap.create_publisher(String, 'gyrostabilizer/params', QOS_LATCHED)
+    outputs = tap.create_publisher(JointState, 'gyrostabilizer/output', QOS_DATA)
+    roll = RollProcess.from_params(form='angle')
+    tap.create_publisher(String, 'roll/params', QOS_LATCHED).publish(
+        String(data=roll_info_json(roll, 20.0, 1, 0, 0, 'b', False, '/test')))
+    values = {k: (math.nan if p.default is None else float(p.default))
+              for k, p in MODELS['gyrostabilizer'].PARAMS.items()}
+    node = f'{ns}/gyrostabilizer'
+
+    def record(seq, after, **change):
+        text = params_record_json(node, 'instrument', {**values, **change}, seq=seq,
+                                  after_ns=after, model='gyrostabilizer',
+                                  roll_params_topic=f'{ns}/roll/params')
+        records.publish(String(data=text))
+
+    inp = est.inputs['gyrostabilizer/output']
+    t = [10_000_000_000 + k * 50_000_000 for k in range(40)]
+
+    def send(ks):
+        for k in ks:
+            outputs.publish(arrays_to_joint_state(t[k], ['alpha', 'beta'], [1e-3 * k, 0.1]))
+        assert spin_until(ros_executor, lambda: inp.last_ns == t[ks[-1]], TIMEOUT)
+
+    record(0, None)
+    assert spin_until(ros_executor, lambda: inp.theory and outputs.get_subscription_count(),
+                      TIMEOUT)
+    send(range(10))
+    record(1, t[4], A=60.0)                  # late: the estimator is at t[9] already
+    assert spin_until(ros_executor, lambda: inp.values['A'] == 60.0, TIMEOUT)
+    send(range(10, 15))
+    assert inp.pipe.stats['alpha'].summary()['samples'] == 5
+    record(2, t[20], A=70.0)                 # early: waits for the output after t[20]
+    assert spin_until(ros_executor, lambda: len(inp.changes) == 1, TIMEOUT)
+    send(range(15, 20))
+    assert inp.values['A'] == 60.0
+    send(range(20, 25))
+    assert inp.values['A'] == 70.0 and inp.pipe.stats['alpha'].summary()['samples'] == 4
+    est.destroy_node()
+    ros_executor.remove_node(est)
+    with BagReader(tmp_path / 'b') as r:
+        logged = [(m.log_time_ns, parse_params_record(m.data.data).seq)
+                  for m in r.messages([f'{node}/params'])]
+    assert logged == [(t[0] - 1, 0), (t[9], 1), (t[20], 2)]
