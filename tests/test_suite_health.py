@@ -118,13 +118,14 @@ def test_nan_messages_show_on_diagnostics_and_move_no_statistic(
 
         assert spin_until(ros_executor, shown, TIMEOUT), inputs[seen:]
         for c in channels:
-            first = next(
-                e for e in inputs[seen:] if e[0] == f'{c}/input' and e[3]['nonfinite'] == '20'
-            )
+            after = [e for e in inputs[seen:] if e[0] == f'{c}/input']
+            k, first = next((k, e) for k, e in enumerate(after) if e[3]['nonfinite'] == '20')
             _, t_seen, level, values, message = first
-            # published within one period of the instrument's status timer (the messages
-            # take a few ms to arrive; 0.25 s of slack for a loaded machine)
-            assert t_seen - t_sent <= period_s + 0.25, (c, t_seen - t_sent)
+            # within one period of the instrument's status timer: the first status after the
+            # messages were sent shows them, or the second (the first may have been on its
+            # way already); the latency is printed, not asserted (the machine is shared)
+            print(f'{c}: NaNs shown {t_seen - t_sent:.3f} s after sending (period {period_s})')
+            assert k <= 1, (c, [(e[1] - t_sent, e[3]['nonfinite']) for e in after])
             assert level == 1 and values['last_reason'] == 'nonfinite', (c, level, values)
             assert values['rejected'] == '20' and values['processed'] == '200', values
             assert 'nonfinite +20' in message

@@ -53,8 +53,8 @@ def test_suite_as_separate_processes(
         latest = {}
 
         def on_diag(msg):
-            for st in msg.status:
-                if st.hardware_id.startswith(ns + '/'):
+            for st in msg.status:  # the estimator's channel statuses (not the inputs')
+                if st.hardware_id.startswith(ns + '/') and not st.name.endswith('/input'):
                     latest[st.name] = {kv.key: kv.value for kv in st.values}
 
         listener.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
