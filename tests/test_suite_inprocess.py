@@ -99,10 +99,17 @@ def test_suite_diagnostics_levels(suite_factory, unique_topic):
     assert suite.run(timeout_s=TIMEOUT)
     est = suite.estimators[0]
     est.publish_now()
+
+    def ests():  # the estimator's arrays (the instruments publish their input statuses too)
+        return [m for m in got if m.status and not m.status[0].name.endswith('/input')]
+
     assert suite.spin_until(
-        lambda: got and len(got[-1].status) == 8 and got[-1].status[0].values[0].value != '0', 10.0
+        lambda: (
+            ests() and len(ests()[-1].status) == 8 and ests()[-1].status[0].values[0].value != '0'
+        ),
+        10.0,
     )
-    final = {st.name: st for st in got[-1].status}
+    final = {st.name: st for st in ests()[-1].status}
     prefix = ''
     assert final[f'{prefix}rivkin/gyrotachometer/error'].level == DiagnosticStatus.ERROR
     assert final[f'{prefix}roitenberg/gyrostabilizer/alpha'].level == DiagnosticStatus.WARN
@@ -111,7 +118,7 @@ def test_suite_diagnostics_levels(suite_factory, unique_topic):
     keys = {kv.key for kv in final[f'{prefix}roitenberg/gyrocompass/gamma'].values}
     assert DIAGNOSTIC_KEYS <= keys
     # during the run, the diagnostics came on the simulated clock
-    assert len(got) >= 100
+    assert len(ests()) >= 100
 
 
 def test_suite_bad_messages_change_no_statistic(suite_factory, unique_topic):
