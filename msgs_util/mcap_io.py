@@ -1,18 +1,27 @@
 """rosbag2-compatible MCAP bags: writing, reading and ``ros2 bag info``.
 
-A bag is a directory holding ``<name>_0.mcap`` and ``metadata.yaml``, laid out as rosbag2
-Jazzy's MCAP storage plugin writes them (bag metadata version 9), so that ``ros2 bag``,
-Foxglove and the ``rosbags`` package read it. This layer knows nothing about nodes: it takes
-messages (or their CDR bytes) with integer-nanosecond times.
+A bag is a directory holding ``<name>_0.mcap`` (``<name>_1.mcap``... when it is split) and
+``metadata.yaml``, laid out as rosbag2 Jazzy's MCAP storage plugin writes them (bag metadata
+version 9), so that ``ros2 bag``, Foxglove and the ``rosbags`` package read it. This layer
+knows nothing about nodes: it takes messages (or their CDR bytes) with integer-nanosecond
+times.
 
 MCAP layout written by :class:`BagWriter`: profile ``ros2``; one Schema per type with the
 ``ros2msg`` complete definition (:mod:`msgs_util.schema`); one Channel per topic with
 message encoding ``cdr`` and the metadata keys ``offered_qos_profiles`` (YAML string, see
 :mod:`msgs_util.qos`) and ``topic_type_hash``; zstd-compressed chunks with CRCs, message
 indexes, and a summary with repeated schemas and channels, statistics, chunk and metadata
-indexes; at close a ``rosbag2`` Metadata record holding ``serialized_metadata``. Schemas
-and channels are also written outside the chunks, as soon as a topic is added, so that they
-survive the loss of any chunk.
+indexes; at the end of each file a ``rosbag2`` Metadata record holding
+``serialized_metadata``. Schemas and channels are written outside the chunks, at the start
+of every file and as soon as a topic is added, so that they survive the loss of any chunk.
+
+Why the records are written here rather than by ``mcap.writer.Writer``: that writer keeps a
+chunk in progress as bytes that a signal (or an exception) can leave half-written and a
+later flush then stores under a valid CRC; it cannot give a file back after a disk error,
+nor close one file and start the next. Here a chunk is built whole from a list of queued
+messages at the moment it is written, a failed write cuts the file back to its last whole
+chunk, and a split finishes one file (summary, footer) before the next begins. The record
+classes and their serialization are mcap's (``mcap.records``).
 
 Crash safety: a chunk is closed, written, flushed and fsync'ed as soon as its log-time span
 reaches ``chunk_duration_ns`` (or its size ``chunk_size``), so a process killed with
@@ -37,8 +46,20 @@ import mcap
 import numpy as np
 import yaml
 from mcap.data_stream import RecordBuilder
-from mcap.records import Channel, Chunk, ChunkIndex, Metadata, Schema, Statistics
-from mcap.writer import CompressionType, IndexType, Writer
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 
 from . import _records
 from .cdr import serialize_message
@@ -55,14 +76,17 @@ from .schema import (
 
 __all__ = [
     'BAG_METADATA_VERSION',
+    'BagEvent',
     'BagMessage',
     'BagReader',
+    'BagWriteError',
     'BagWriter',
     'RawMessage',
     'TopicInfo',
     'bag_info',
     'format_info',
     'read_metadata_yaml',
+    'resolve_bag_path',
 ]
 
 #: rosbag2's bag metadata version in ROS 2 Jazzy.
@@ -154,7 +178,8 @@ _MetadataDumper.add_representer(
 )
 
 
-def _bag_metadata(file_name, topics, counts, start_ns, end_ns, custom_data, ros_distro):
+def _bag_metadata(files, topics, counts, start_ns, end_ns, custom_data, ros_distro):
+    """The bag's metadata: ``files`` the entries of its files (path, start, duration, count)."""
     count = sum(counts.values())
     if count:
         duration = end_ns - start_ns
@@ -181,15 +206,8 @@ def _bag_metadata(file_name, topics, counts, start_ns, end_ns, custom_data, ros_
         ],
         'compression_format': '',
         'compression_mode': '',
-        'relative_file_paths': [file_name],
-        'files': [
-            {
-                'path': file_name,
-                'starting_time': {'nanoseconds_since_epoch': start_ns},
-                'duration': {'nanoseconds': duration},
-                'message_count': count,
-            }
-        ],
+        'relative_file_paths': [f['path'] for f in files],
+        'files': list(files),
         'custom_data': dict(custom_data) if custom_data else None,
         'ros_distro': ros_distro,
     }
@@ -235,14 +253,111 @@ def read_metadata_yaml(path):
 # --- writing -----------------------------------------------------------------------------
 
 
-class BagWriter:
-    """Write a rosbag2 (Jazzy, MCAP storage) bag directory.
+class BagWriteError(OSError):
+    """Recording stopped: the disk (or the file system) refused a write.
+
+    Raised once, by the call that met the error; the bag was then finished with every chunk
+    written before (see :class:`BagWriter`), and later calls raise ``ValueError`` (closed).
+    ``errno`` and ``strerror`` are those of the original ``OSError``.
+    """
+
+
+class BagEvent(NamedTuple):
+    """Something a :class:`BagWriter` did on its own: a split, a removal, a stop.
+
+    ``kind`` is ``'split'`` (a file was closed and the next opened), ``'removed'`` (retention
+    removed the oldest closed file) or ``'error'`` (recording stopped on a disk error);
+    ``text`` says it for a person; ``file`` is the file concerned.
+    """
+
+    kind: str
+    text: str
+    file: str
+
+
+class _FileInfo:
+    """One MCAP file of a bag: its path and what is in it."""
+
+    __slots__ = ('name', 'path', 'counts', 'start_ns', 'end_ns', 'size', 'good', 'closed')
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.name = self.path.name
+        self.counts = {}  # channel id -> messages
+        self.start_ns = None
+        self.end_ns = None
+        self.size = 0  # bytes written whole
+        self.good = 0  # end of the last record group accounted for (header, topic, chunk)
+        self.closed = False
+
+    @property
+    def message_count(self):
+        return sum(self.counts.values())
+
+    def entry(self):
+        count = self.message_count
+        start = self.start_ns if count else 0
+        duration = self.end_ns - self.start_ns if count else 0
+        return {
+            'path': self.name,
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'duration': {'nanoseconds': duration},
+            'message_count': count,
+        }
+
+
+def _time_name(now=None):
+    """rosbag2's default bag name stamp, in UTC: ``YYYY_MM_DD-HH_MM_SS``."""
+    now = datetime.datetime.now(datetime.timezone.utc) if now is None else now
+    return now.strftime('%Y_%m_%d-%H_%M_%S')
+
+
+def resolve_bag_path(path, now=None):
+    """The bag directory that ``path`` names: ``{time}`` replaced, never an existing one.
 
     Parameters
     ----------
     path : str or os.PathLike
-        The bag directory to create. It must not exist, or be empty. The MCAP file is
-        ``<path>/<basename of path>_0.mcap``.
+        A bag directory; ``{time}`` in it is replaced by the UTC time ``YYYY_MM_DD-HH_MM_SS``
+        (rosbag2's default naming, ``rosbag2_{time}``).
+    now : datetime.datetime, optional
+        The time to use (default: now, UTC).
+
+    Returns
+    -------
+    pathlib.Path
+        With a pattern, a directory that does not exist yet (``_1``, ``_2``... appended if a
+        bag of the same second exists); without one, ``path`` itself.
+    """
+    text = os.fspath(path)
+    if '{time}' not in text:
+        return Path(text)
+    base = text.replace('{time}', _time_name(now))
+    candidate, k = Path(base), 0
+    while candidate.exists():
+        k += 1
+        candidate = Path(f'{base}_{k}')
+    return candidate
+
+
+def _mb(value, name):
+    if value is None:
+        return None
+    value = operator.index(value)
+    if value <= 0:
+        raise ValueError(f'{name} should be > 0, got {value}')
+    return value
+
+
+class BagWriter:
+    """Write a rosbag2 (Jazzy, MCAP storage) bag directory, split into files as rosbag2 does.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The bag directory to create. It must not exist, or be empty; ``{time}`` in it is
+        replaced (:func:`resolve_bag_path`). Its files are ``<name>_0.mcap``,
+        ``<name>_1.mcap``... where ``<name>`` is the directory's name.
     chunk_duration_ns : int or None, optional
         Close a chunk (write, flush and fsync it) when the log times in it span this many
         nanoseconds; default 1 s. ``0`` puts every message in a chunk of its own; ``None``
@@ -262,14 +377,51 @@ class BagWriter:
         Rewrite ``metadata.yaml`` with the counts so far at a chunk boundary at most this
         often (wall-clock nanoseconds, default 1 s), so that a killed bag's counts are not
         far off.
+    max_duration_ns : int, optional
+        Split: start a new file before a message whose log time is this far or farther
+        past the first log time of the current file (rosbag2's ``max_bag_duration``).
+    max_size_bytes : int, optional
+        Split: start a new file after the chunk that brings the current one to this size
+        (rosbag2's ``max_bag_size``; a file exceeds it by at most one chunk).
+    max_back_step_ns : int, optional
+        Split: start a new file before a message whose log time is more than this before
+        the latest log time of its topic in the current file (a clock stepped back), so
+        that each file's log times stay in order per topic.
+    keep_files : int, optional
+        Retention: after a split, remove the oldest closed files until at most this many
+        files are left (the open one included).
+    keep_bytes : int, optional
+        Retention: after a split, remove the oldest closed files until the files left take
+        at most this many bytes (the open one, just started, included).
+    on_event : callable, optional
+        ``on_event(BagEvent)`` after a split, a removal or a disk error (called on the
+        writing thread; an exception from it propagates).
+    opener : callable, optional
+        ``opener(path)`` returns the binary file object of a new MCAP file (default
+        ``open(path, 'xb', buffering=0)``): for tests that inject file-system errors.
 
     Notes
     -----
-    ``metadata.yaml`` is written when the bag is opened and whenever a topic is added, and
-    rewritten with the final counts by :meth:`close`. :meth:`close` is idempotent, safe to
-    call from several threads and from a signal handler: if the handler interrupted a
-    :meth:`write` of the same thread, the close is deferred to the end of that write, so
-    the file is never finished in the middle of a record.
+    Messages wait in memory (a list of records) until their chunk closes; the chunk is
+    then built whole, written, flushed and fsync'ed. A signal handler that interrupts
+    :meth:`write` therefore never leaves half a record in a file, and SIGKILL loses at most
+    the chunk in progress.
+
+    Splitting: the current file is finished (its chunks, schemas, channels, statistics,
+    chunk and metadata indexes, summary and footer: readable alone) before the next one
+    starts with every schema and channel again. ``metadata.yaml`` is rewritten at each
+    split (every file with its count, start and duration) and at close; every reader of
+    this module (:class:`BagReader`, recovery) reads the files as one bag.
+
+    Disk errors: an ``OSError`` while writing (a full disk, an I/O error) stops the
+    recording. The open file is cut back to its last complete chunk and finished if the
+    summary still fits, ``metadata.yaml`` rewritten if it can be; the call that met the
+    error raises :class:`BagWriteError` (an ``OSError``) and later ones ``ValueError``.
+    Nothing is retried: a writer that failed stays closed, and :attr:`error` keeps why.
+
+    :meth:`close` is idempotent, and safe from several threads and from a signal handler
+    (if the handler interrupted a call of the same thread, the close is deferred to the
+    end of that call).
 
     Examples
     --------
@@ -289,83 +441,73 @@ class BagWriter:
         custom_data=None,
         ros_distro=None,
         metadata_period_ns=_NS,
+        max_duration_ns=None,
+        max_size_bytes=None,
+        max_back_step_ns=None,
+        keep_files=None,
+        keep_bytes=None,
+        on_event=None,
+        opener=None,
     ):
         if chunk_duration_ns is not None:
             chunk_duration_ns = _ns(chunk_duration_ns, 'chunk_duration_ns')
         if chunk_size <= 0:
             raise ValueError(f'chunk_size should be > 0 bytes, got {chunk_size}')
-        compressions = {
-            'zstd': CompressionType.ZSTD,
-            'lz4': CompressionType.LZ4,
-            'none': CompressionType.NONE,
-        }
-        if compression not in compressions:
+        if compression not in ('zstd', 'lz4', 'none'):
             raise ValueError(
-                f'compression should be one of {sorted(compressions)}, got {compression!r}'
+                f"compression should be one of ['lz4', 'none', 'zstd'], got {compression!r}"
             )
-        self.path = Path(path)
+        self._max_duration_ns = _mb(max_duration_ns, 'max_duration_ns')
+        self._max_size = _mb(max_size_bytes, 'max_size_bytes')
+        self._max_back_step_ns = (
+            None if max_back_step_ns is None else _ns(max_back_step_ns, 'max_back_step_ns')
+        )
+        self._keep_files = _mb(keep_files, 'keep_files')
+        self._keep_bytes = _mb(keep_bytes, 'keep_bytes')
+        if (self._keep_files or self._keep_bytes) and not (
+            self._max_duration_ns or self._max_size
+        ):
+            raise ValueError(
+                'keep_files and keep_bytes remove closed files: give max_duration_ns or '
+                'max_size_bytes too, so that the bag is split into files'
+            )
+        self.path = resolve_bag_path(path)
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise FileExistsError(f'{self.path} exists and is not an empty directory')
         self.path.mkdir(parents=True, exist_ok=True)
-        self.file_name = f'{self.path.resolve().name}_0.mcap'
-        self.mcap_path = self.path / self.file_name
+        self._name = self.path.resolve().name
         self._chunk_duration_ns = chunk_duration_ns
         self._chunk_size = chunk_size
+        self._compression = compression
         self._fsync = fsync
         self._custom_data = dict(custom_data or {})
         self._ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
         self._metadata_period_ns = _ns(metadata_period_ns, 'metadata_period_ns')
-        self._lock = threading.Lock()
+        self._on_event = on_event
+        self._opener = opener or (lambda p: open(p, 'xb', buffering=0))
+        self._library = _library()
+        self._lock = threading.RLock()
         self._active = set()  # ids of the threads inside write/add_topic/flush
         self._close_pending = False
         self._closed = False
+        self.error = None  # the OSError that stopped the recording
+        self.removed = []  # _FileInfo of the files removed by retention
+        self._schemas = {}  # schema id -> Schema record
+        self._schema_ids = {}  # (name, encoding, text) -> schema id
+        self._channels = {}  # channel id -> Channel record
         self._topics = []  # dicts, in channel id order
         self._channel_ids = {}  # topic name -> channel id
         self._channel_types = {}  # channel id -> type name
-        self._schema_ids = {}  # (name, encoding, text) -> schema id
-        self._counts = {}
-        self._start_ns = None
-        self._end_ns = None
-        self._chunk_bytes = 0
+        self._files = []  # _FileInfo, oldest first (removed ones dropped)
+        self._index = -1
+        self._pending = []  # records of the chunk in progress
+        self._pending_bytes = 0
         self._chunk_min_ns = None
         self._chunk_max_ns = None
+        self._split_due = False
         self._last_metadata_ns = time.monotonic_ns()
-
-        self._compression = compression
-        self._stream = open(self.mcap_path, 'xb')
-        try:
-            self._start(compressions[compression])
-        except BaseException:
-            self._stream.close()
-            raise
-
-    def _start(self, compression):
-        self._writer = Writer(
-            self._stream,
-            chunk_size=2**62,  # chunks are closed here, by time and size
-            compression=compression,
-            index_types=IndexType.ALL,
-            repeat_channels=True,
-            repeat_schemas=True,
-            use_chunking=True,
-            use_statistics=True,
-            use_summary_offsets=True,
-            enable_crcs=True,
-        )
-        self._writer.start(profile='ros2', library=_library())
-        # write_many writes its chunks itself and registers them in the writer's summary,
-        # through the writer's private state (mcap-python 1.x); without it, it falls back
-        # on the writer's own add_message
-        try:
-            self._writer_state = {
-                'chunk_indices': self._writer._Writer__chunk_indices,
-                'statistics': self._writer._Writer__statistics,
-            }
-            self._bulk = isinstance(self._writer_state['chunk_indices'], list)
-        except AttributeError:
-            self._writer_state = None
-            self._bulk = False
-        self._sync()
+        self._stream = None
+        self._open_next()
         self._write_metadata_yaml(durable=True)
 
     # -- context manager --
@@ -379,13 +521,209 @@ class BagWriter:
 
     @property
     def closed(self):
-        """Whether :meth:`close` has finished the file."""
+        """Whether the bag is finished (by :meth:`close`, or by a disk error)."""
         return self._closed
 
     @property
     def message_count(self):
-        """Messages written so far."""
-        return sum(self._counts.values())
+        """Messages written so far (removed files included)."""
+        return (
+            sum(f.message_count for f in self._files)
+            + sum(f.message_count for f in self.removed)
+            + len(self._pending)
+        )
+
+    @property
+    def file_name(self):
+        """The name of the file being written (the last one, once closed)."""
+        return self._files[-1].name
+
+    @property
+    def mcap_path(self):
+        """The path of the file being written (the last one, once closed)."""
+        return self._files[-1].path
+
+    @property
+    def files(self):
+        """The MCAP files of the bag, oldest first (without those retention removed)."""
+        return [f.path for f in self._files]
+
+    @property
+    def bag_bytes(self):
+        """Bytes in the bag's files so far."""
+        return sum(f.size for f in self._files)
+
+    # -- files --
+
+    def _file_path(self, k):
+        return self.path / f'{self._name}_{k}.mcap'
+
+    def _open_next(self):
+        """Start the next file: magic, header, every schema and channel."""
+        self._index += 1
+        info = _FileInfo(self._file_path(self._index))
+        self._stream = self._opener(info.path)
+        self._files.append(info)
+        self._file = info
+        self._chunk_indexes = []
+        self._metadata_indexes = []
+        self._last_times = {}  # channel id -> latest log time in this file
+        builder = RecordBuilder()
+        Header(profile='ros2', library=self._library).write(builder)
+        for schema in self._schemas.values():
+            schema.write(builder)
+        for channel in self._channels.values():
+            channel.write(builder)
+        self._put(_records.MAGIC + builder.end())
+        self._sync()
+        info.good = info.size
+
+    def _put(self, data):
+        """Write all of ``data`` at the end of the open file."""
+        view = memoryview(data)
+        while view:
+            n = self._stream.write(view)
+            if n is None:  # a non-blocking raw file that would block: not a file system
+                raise OSError('the file took no bytes')
+            view = view[n:]
+        self._file.size += len(data)
+
+    def _sync(self):
+        self._stream.flush()
+        if self._fsync:
+            os.fsync(self._stream.fileno())
+
+    def _summary(self, extra_metadata=True):
+        """The end of the open file: bag metadata, data end, summary, footer, magic."""
+        info = self._file
+        builder = RecordBuilder()
+        offset = info.size
+        metadata_indexes = list(self._metadata_indexes)
+        if extra_metadata:
+            record = Metadata(
+                name='rosbag2',
+                metadata={'serialized_metadata': _dump_yaml(self._metadata()).rstrip('\n')},
+            )
+            record.write(builder)
+            metadata_indexes.append(
+                MetadataIndex(offset=offset, length=builder.count, name='rosbag2')
+            )
+        DataEnd(data_section_crc=0).write(builder)
+        head = builder.end()
+        summary_start = offset + len(head)
+        summary = RecordBuilder()
+        groups = []
+
+        def group(opcode, records):
+            start = summary.count
+            for r in records:
+                r.write(summary)
+            groups.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + start,
+                    group_length=summary.count - start,
+                )
+            )
+
+        group(Opcode.SCHEMA, self._schemas.values())
+        group(Opcode.CHANNEL, self._channels.values())
+        count = info.message_count
+        statistics = Statistics(
+            attachment_count=0,
+            channel_count=len(self._channels),
+            channel_message_counts={c: info.counts.get(c, 0) for c in self._channels},
+            chunk_count=len(self._chunk_indexes),
+            message_count=count,
+            message_end_time=info.end_ns if count else 0,
+            message_start_time=info.start_ns if count else 0,
+            metadata_count=len(metadata_indexes),
+            schema_count=len(self._schemas),
+        )
+        group(Opcode.STATISTICS, [statistics])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])
+        group(Opcode.METADATA_INDEX, metadata_indexes)
+        offsets_start = summary_start + summary.count
+        for g in groups:
+            g.write(summary)
+        summary_data = summary.end()
+        crc = zlib.crc32(summary_data)
+        crc = zlib.crc32(
+            struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offsets_start), crc
+        )
+        tail = RecordBuilder()
+        Footer(
+            summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc
+        ).write(tail)
+        return head + summary_data + tail.end() + _records.MAGIC
+
+    def _finish_file(self):
+        """Close the chunk in progress, write the end of the open file, close it."""
+        self._close_chunk()
+        self._put(self._summary())
+        self._sync()
+        self._stream.close()
+        self._file.closed = True
+
+    def _split(self):
+        """Finish the open file and start the next; retention; ``metadata.yaml``."""
+        self._split_due = False
+        closed = self._file
+        self._finish_file()
+        self._open_next()
+        self._write_metadata_yaml(durable=True)
+        self._event(
+            'split',
+            f'closed {closed.name} ({closed.message_count} messages, '
+            f'{closed.size} bytes); recording into {self._file.name}',
+            closed.name,
+        )
+        self._retain()
+
+    def split(self):
+        """Start a new file now (if the open one holds a message)."""
+        with self._operation():
+            self._guarded(self._split_if_used)
+
+    def _split_if_used(self):
+        if self._file.message_count or self._pending:
+            self._split()
+
+    def _retain(self):
+        removed = False
+        while len(self._files) > 1:
+            over_files = self._keep_files is not None and len(self._files) > self._keep_files
+            over_bytes = self._keep_bytes is not None and self.bag_bytes > self._keep_bytes
+            if not (over_files or over_bytes):
+                break
+            old = self._files.pop(0)
+            try:
+                old.path.unlink()
+            except FileNotFoundError:
+                pass
+            self.removed.append(old)
+            removed = True
+            span = ''
+            if old.message_count:
+                span = f', log time {old.start_ns}..{old.end_ns} ns'
+            why = (
+                f'at most {self._keep_files} files'
+                if over_files
+                else f'at most {self._keep_bytes} bytes'
+            )
+            self._event(
+                'removed',
+                f'removed the oldest file {old.name} ({old.message_count} '
+                f'messages, {old.size} bytes{span}) to keep {why}',
+                old.name,
+            )
+        if removed:
+            self._write_metadata_yaml(durable=True)
+
+    def _event(self, kind, text, file):
+        if self._on_event is not None:
+            self._on_event(BagEvent(kind, text, file))
 
     # -- topics --
 
@@ -429,6 +767,8 @@ class BagWriter:
         ------
         ValueError
             If the topic exists with another type.
+        BagWriteError
+            If the disk refused the write (the recording stopped).
         """
         type_name = normalize_type_name(type_name)
         with self._operation():
@@ -455,49 +795,44 @@ class BagWriter:
                 qos_yaml = dump_qos_profiles(qos_list)
             channel_metadata = {'offered_qos_profiles': qos_yaml, 'topic_type_hash': type_hash}
             channel_metadata.update(metadata or {})
-
-            # Close the chunk in progress, so that the records below land outside any chunk.
-            self._close_chunk()
-            builder = RecordBuilder()
             key = (type_name, schema.encoding, schema.text)
+            new_schema = None
             schema_id = self._schema_ids.get(key)
             if schema_id is None:
                 schema_id = len(self._schema_ids) + 1
-                Schema(
+                new_schema = Schema(
                     id=schema_id,
                     name=type_name,
                     encoding=schema.encoding,
                     data=schema.text.encode(),
-                ).write(builder)
+                )
             channel_id = len(self._channel_ids) + 1
-            Channel(
+            channel = Channel(
                 id=channel_id,
                 topic=name,
                 message_encoding=serialization_format,
                 metadata=channel_metadata,
                 schema_id=schema_id,
-            ).write(builder)
-            self._stream.write(builder.end())
-            # Registered with the writer too, for its summary (it also repeats them in the
-            # next chunk, which the specification allows: identical records may repeat).
-            if key not in self._schema_ids:
-                registered = self._writer.register_schema(
-                    type_name, schema.encoding, schema.text.encode()
-                )
-                self._schema_ids[key] = schema_id
-            else:
-                registered = schema_id
-            registered = (
-                registered,
-                self._writer.register_channel(
-                    name, serialization_format, schema_id, channel_metadata
-                ),
             )
-            if registered != (schema_id, channel_id):  # the writer numbers them the same way
-                raise RuntimeError(f'mcap numbered {registered}, expected {schema_id, channel_id}')
+
+            def add():
+                # the chunk in progress first, so that these records land outside any chunk
+                self._close_chunk()
+                builder = RecordBuilder()
+                if new_schema is not None:
+                    new_schema.write(builder)
+                channel.write(builder)
+                self._put(builder.end())
+                self._sync()
+                self._file.good = self._file.size
+
+            self._guarded(add)
+            if new_schema is not None:
+                self._schemas[schema_id] = new_schema
+                self._schema_ids[key] = schema_id
+            self._channels[channel_id] = channel
             self._channel_ids[name] = channel_id
             self._channel_types[channel_id] = type_name
-            self._counts[channel_id] = 0
             self._topics.append(
                 {
                     'channel_id': channel_id,
@@ -508,8 +843,7 @@ class BagWriter:
                     'type_description_hash': type_hash,
                 }
             )
-            self._sync()
-            self._write_metadata_yaml(durable=True)
+            self._guarded(lambda: self._write_metadata_yaml(durable=True))
             return channel_id
 
     # -- writing --
@@ -540,6 +874,9 @@ class BagWriter:
             If a time is not an integer or the message is of another type.
         ValueError
             If the bag is closed.
+        BagWriteError
+            If the disk refused the write: the recording stopped, the bag is finished with
+            what was written before.
         """
         log_time_ns = _ns(log_time_ns, 'log_time_ns')
         if not 0 <= sequence < 2**32:
@@ -560,26 +897,51 @@ class BagWriter:
                         f'topic {topic} has type {expected}, got a {msg_type_name(msg_or_bytes)}'
                     )
                 data = serialize_message(msg_or_bytes)
-            self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns, sequence)
-            self._counts[channel_id] += 1
-            if self._start_ns is None:
-                self._start_ns = self._end_ns = log_time_ns
-            else:
-                self._start_ns = min(self._start_ns, log_time_ns)
-                self._end_ns = max(self._end_ns, log_time_ns)
-            self._chunk_bytes += 31 + len(data)  # the Message record
+            if self._split_wanted(channel_id, log_time_ns):
+                self._guarded(self._split)
+            # one append: a signal handler sees the message either queued whole or not at all
+            self._pending.append((channel_id, sequence, log_time_ns, publish_time_ns, data))
+            self._pending_bytes += 31 + len(data)
+            last = self._last_times.get(channel_id)
+            if last is None or log_time_ns > last:
+                self._last_times[channel_id] = log_time_ns
             if self._chunk_min_ns is None:
                 self._chunk_min_ns = self._chunk_max_ns = log_time_ns
             else:
                 self._chunk_min_ns = min(self._chunk_min_ns, log_time_ns)
                 self._chunk_max_ns = max(self._chunk_max_ns, log_time_ns)
-            if self._chunk_bytes >= self._chunk_size or (
+            if self._pending_bytes >= self._chunk_size or (
                 self._chunk_duration_ns is not None
                 and self._chunk_max_ns - self._chunk_min_ns >= self._chunk_duration_ns
             ):
-                self._close_chunk()
-                if time.monotonic_ns() - self._last_metadata_ns >= self._metadata_period_ns:
-                    self._write_metadata_yaml(durable=False)
+                self._guarded(self._chunk_boundary)
+
+    def _file_start(self):
+        """First log time of the open file, the chunk in progress included (or None)."""
+        start = self._file.start_ns
+        if self._chunk_min_ns is not None:
+            start = self._chunk_min_ns if start is None else min(start, self._chunk_min_ns)
+        return start
+
+    def _split_wanted(self, channel_id, log_time_ns):
+        if self._split_due:
+            return True
+        if self._max_duration_ns is not None:
+            start = self._file_start()
+            if start is not None and log_time_ns - start >= self._max_duration_ns:
+                return True
+        if self._max_back_step_ns is not None:
+            last = self._last_times.get(channel_id)
+            if last is not None and last - log_time_ns > self._max_back_step_ns:
+                return True
+        return False
+
+    def _chunk_boundary(self):
+        self._close_chunk()
+        if self._max_size is not None and self._file.size >= self._max_size:
+            self._split_due = True
+        if time.monotonic_ns() - self._last_metadata_ns >= self._metadata_period_ns:
+            self._write_metadata_yaml(durable=False)
 
     def write_many(self, batches):
         """Write many messages at once, in chunks of their own (the fast path of bulk writers).
@@ -600,19 +962,20 @@ class BagWriter:
 
         Raises
         ------
-        KeyError, TypeError, ValueError
+        KeyError, TypeError, ValueError, BagWriteError
             As :meth:`write`, or if the shapes do not match; nothing is written then.
 
         Notes
         -----
         The chunk in progress is closed first. The messages of all batches are then cut
         into chunks spanning at most ``chunk_duration_ns`` of log time and about
-        ``chunk_size`` bytes, as :meth:`write` cuts them. Inside a chunk the messages of
-        one topic lie together, each topic in log-time order; MCAP leaves the order of the
-        records of a chunk free, and readers order them by log time (``BagReader``, the
-        ``mcap`` and ``rosbags`` readers, rosbag2). Each chunk is built with numpy from the
-        rows of the payload arrays, which costs a fraction of a microsecond per message
-        where :meth:`write` costs several.
+        ``chunk_size`` bytes, as :meth:`write` cuts them, and into files as :meth:`write`
+        splits them (by duration at a chunk's first message, by size after a chunk).
+        Inside a chunk the messages of one topic lie together, each topic in log-time
+        order; MCAP leaves the order of the records of a chunk free, and readers order them
+        by log time (``BagReader``, the ``mcap`` and ``rosbags`` readers, rosbag2). Each
+        chunk is built with numpy from the rows of the payload arrays, which costs a
+        fraction of a microsecond per message where :meth:`write` costs several.
         """
         grouped = {}  # channel id -> [(times, rows)], in order
         for topic, times, payloads in batches:
@@ -644,27 +1007,11 @@ class BagWriter:
         if not prepared:
             return 0
         with self._operation():
-            self._close_chunk()
-            if not self._bulk:
-                for channel_id, t, rows, _ in prepared:
-                    for k in range(t.size):
-                        time_ns = int(t[k])
-                        self._writer.add_message(channel_id, time_ns, bytes(rows[k]), time_ns, 0)
-                        self._count(channel_id, 1, time_ns, time_ns)
-                    self._writer.flush()
-                return sum(p[1].size for p in prepared)
-            return self._write_chunks(prepared)
-
-    def _count(self, channel_id, n, first_ns, last_ns):
-        self._counts[channel_id] += n
-        if self._start_ns is None:
-            self._start_ns, self._end_ns = first_ns, last_ns
-        else:
-            self._start_ns = min(self._start_ns, first_ns)
-            self._end_ns = max(self._end_ns, last_ns)
+            return self._guarded(lambda: self._write_chunks(prepared))
 
     def _write_chunks(self, prepared):
         """Cut ``prepared`` batches into chunks by log time and size, and write them."""
+        self._close_chunk()
         times = np.concatenate([p[1] for p in prepared])
         sizes = np.concatenate([p[3] for p in prepared]) + 31
         which = np.concatenate([np.full(p[1].size, k) for k, p in enumerate(prepared)])
@@ -672,26 +1019,38 @@ class BagWriter:
         times, sizes, which = times[order], sizes[order], which[order]
         cum = np.cumsum(sizes)
         total = times.size
-        bounds = [0]
-        while bounds[-1] < total:
-            start = bounds[-1]
+        # the ranks of the messages of batch k in the merged order increase, so each chunk
+        # (a range of ranks) takes a contiguous slice of every batch
+        ranks = [np.flatnonzero(which == k) for k in range(len(prepared))]
+        start = 0
+        while start < total:
+            if self._split_due or (
+                self._max_duration_ns is not None
+                and self._file.start_ns is not None
+                and int(times[start]) - self._file.start_ns >= self._max_duration_ns
+            ):
+                self._split()
             end = total
             if self._chunk_duration_ns is not None:
                 limit = np.uint64(min(int(times[start]) + self._chunk_duration_ns, 2**64 - 1))
                 end = min(end, int(times.searchsorted(limit, 'left')) + 1)
+            if self._max_duration_ns is not None:  # the file's end
+                first = self._file.start_ns
+                first = int(times[start]) if first is None else first
+                limit = np.uint64(min(first + self._max_duration_ns, 2**64 - 1))
+                end = min(end, int(times.searchsorted(limit, 'left')))
             before = int(cum[start - 1]) if start else 0
             end = min(end, int(cum.searchsorted(before + self._chunk_size, 'left')) + 1)
-            bounds.append(max(end, start + 1))
-        # the ranks of the messages of batch k in the merged order increase, so each chunk
-        # (a range of ranks) takes a contiguous slice of every batch
-        cuts = [np.flatnonzero(which == k).searchsorted(bounds) for k in range(len(prepared))]
-        for c in range(len(bounds) - 1):
+            end = max(end, start + 1)
             parts = []
             for k, (channel_id, t, rows, _) in enumerate(prepared):
-                a, b = int(cuts[k][c]), int(cuts[k][c + 1])
+                a, b = (int(x) for x in ranks[k].searchsorted([start, end]))
                 if b > a:
                     parts.append((channel_id, t[a:b], rows[a:b]))
             self._write_chunk(parts)
+            if self._max_size is not None and self._file.size >= self._max_size:
+                self._split_due = True
+            start = end
         if time.monotonic_ns() - self._last_metadata_ns >= self._metadata_period_ns:
             self._write_metadata_yaml(durable=False)
         return total
@@ -730,10 +1089,43 @@ class BagWriter:
                     records.append(data)
                     offset += 31 + len(data)
             indexes[channel_id] = (t, starts)
-            self._count(channel_id, n, int(t[0]), int(t[-1]))
-        data = b''.join(records)
-        first = min(int(p[1][0]) for p in parts)
-        last = max(int(p[1][-1]) for p in parts)
+        self._emit_chunk(b''.join(records), indexes)
+
+    def _close_chunk(self):
+        """Build the chunk of the messages queued by :meth:`write` and write it."""
+        pending = self._pending
+        if not pending:
+            return
+        records = []
+        times = {}
+        starts = {}
+        offset = 0
+        for channel_id, sequence, log_time, publish_time, data in pending:
+            records.append(
+                _MESSAGE_RECORD.pack(
+                    0x05, 22 + len(data), channel_id, sequence, log_time, publish_time
+                )
+            )
+            records.append(data)
+            times.setdefault(channel_id, []).append(log_time)
+            starts.setdefault(channel_id, []).append(offset)
+            offset += 31 + len(data)
+        indexes = {}
+        for channel_id, t in times.items():
+            t = np.array(t, dtype=np.uint64)
+            s = np.array(starts[channel_id], dtype=np.uint64)
+            order = np.argsort(t, kind='stable')
+            indexes[channel_id] = (t[order], s[order])
+        self._emit_chunk(b''.join(records), indexes)
+        self._pending = []
+        self._pending_bytes = 0
+        self._chunk_min_ns = self._chunk_max_ns = None
+
+    def _emit_chunk(self, data, indexes):
+        """Compress ``data`` (the records), write the chunk and its message indexes, sync;
+        then count its messages in the open file."""
+        first = min(int(t[0]) for t, _ in indexes.values())
+        last = max(int(t[-1]) for t, _ in indexes.values())
         if self._compression == 'zstd':
             import zstandard
 
@@ -744,9 +1136,10 @@ class BagWriter:
             compressed = lz4.frame.compress(data)
         else:
             compressed = data
+        compression = '' if self._compression == 'none' else self._compression
         builder = RecordBuilder()
         Chunk(
-            compression='' if self._compression == 'none' else self._compression,
+            compression=compression,
             data=compressed,
             message_start_time=first,
             message_end_time=last,
@@ -754,8 +1147,7 @@ class BagWriter:
             uncompressed_size=len(data),
         ).write(builder)
         chunk_record = builder.end()
-        chunk_start = self._stream.tell()
-        self._stream.write(chunk_record)
+        chunk_start = self._file.size
         index_start = chunk_start + len(chunk_record)
         index_offsets = {}
         index_records = []
@@ -767,13 +1159,16 @@ class BagWriter:
             body = pairs.tobytes()
             # opcode 0x07, MessageIndex (readers that follow the chunk index, as Foxglove's
             # does, parse these records; a wrong opcode makes the bag unreadable to them)
-            record = _INDEX_HEAD.pack(0x07, 6 + len(body), channel_id, len(body)) + body
+            record = (
+                _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), channel_id, len(body)) + body
+            )
             index_offsets[channel_id] = position
             position += len(record)
             index_records.append(record)
-        self._stream.write(b''.join(index_records))
-        summary = self._writer_state
-        summary['chunk_indices'].append(
+        self._put(chunk_record + b''.join(index_records))
+        self._sync()
+        # the chunk is in the file: count it
+        self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=first,
                 message_end_time=last,
@@ -781,25 +1176,20 @@ class BagWriter:
                 chunk_length=len(chunk_record),
                 message_index_offsets=index_offsets,
                 message_index_length=position - index_start,
-                compression='' if self._compression == 'none' else self._compression,
+                compression=compression,
                 compressed_size=len(compressed),
                 uncompressed_size=len(data),
             )
         )
-        stats = summary['statistics']
-        n_all = sum(p[1].size for p in parts)
-        if stats.message_count == 0:
-            stats.message_start_time = first
-        else:
-            stats.message_start_time = min(stats.message_start_time, first)
-        stats.message_end_time = max(stats.message_end_time, last)
-        for channel_id, t, _ in parts:
-            stats.channel_message_counts[channel_id] += t.size
-        stats.message_count += n_all
-        stats.chunk_count += 1
-        self._stream.flush()
-        if self._fsync:
-            os.fsync(self._stream.fileno())
+        info = self._file
+        for channel_id, (t, _) in indexes.items():
+            info.counts[channel_id] = info.counts.get(channel_id, 0) + t.size
+            last_t = self._last_times.get(channel_id)
+            if last_t is None or int(t[-1]) > last_t:
+                self._last_times[channel_id] = int(t[-1])
+        info.start_ns = first if info.start_ns is None else min(info.start_ns, first)
+        info.end_ns = last if info.end_ns is None else max(info.end_ns, last)
+        info.good = info.size
 
     def flush(self):
         """Close the chunk in progress and make everything written so far durable.
@@ -808,17 +1198,23 @@ class BagWriter:
         more than the time since the last call.
         """
         with self._operation():
-            self._close_chunk()
-            self._write_metadata_yaml(durable=False)
+            self._guarded(self._flush)
+
+    def _flush(self):
+        self._close_chunk()
+        if self._split_due:
+            self._split()
+        self._write_metadata_yaml(durable=False)
 
     # -- closing --
 
     def close(self):
-        """Finish the MCAP file (last chunk, summary, footer) and write the final metadata.
+        """Finish the open file (last chunk, summary, footer) and write the final metadata.
 
         Idempotent. From a signal handler that interrupted :meth:`write` (or
         :meth:`add_topic`, :meth:`flush`) on the same thread, the close happens as soon as
-        that call returns or raises.
+        that call returns or raises. A disk error while closing is handled as in
+        :meth:`write` and not raised (:attr:`error` keeps it).
         """
         if self._closed:
             return
@@ -831,45 +1227,92 @@ class BagWriter:
     def _finish(self):
         if self._closed:
             return
+        try:
+            self._guarded(self._finish_file)
+        except BagWriteError:
+            return  # _fail finished what could be
         self._closed = True
         try:
-            self._writer.flush()
-            metadata = self._metadata()
-            self._writer.add_metadata(
-                'rosbag2', {'serialized_metadata': _dump_yaml(metadata).rstrip('\n')}
-            )
-            self._writer.finish()
-            self._sync()
-        finally:
-            self._stream.close()
             self._write_metadata_yaml(durable=True)
+        except OSError as error:
+            self.error = error
+
+    # -- disk errors --
+
+    def _guarded(self, action):
+        """Run ``action``; on an OSError stop the recording (:meth:`_fail`) and raise
+        BagWriteError."""
+        try:
+            return action()
+        except OSError as error:
+            if isinstance(error, BagWriteError):
+                raise
+            self._fail(error)
+            raise BagWriteError(
+                error.errno, f'bag {self.path}: recording stopped: {error.strerror or error}'
+            ) from error
+
+    def _fail(self, error):
+        """Stop after a disk error: cut the open file back to its last whole chunk, finish
+        it if its summary fits, rewrite ``metadata.yaml`` if it can be; never raise."""
+        self.error = error
+        self._closed = True
+        self._pending = []
+        self._pending_bytes = 0
+        self._chunk_min_ns = self._chunk_max_ns = None
+        info = self._file
+        if not info.closed:
+            good = info.good
+            try:
+                self._stream.truncate(good)
+                self._stream.seek(good)
+                info.size = good
+                self._put(self._summary())
+                self._sync()
+            except (OSError, ValueError):
+                try:  # no room for the summary: leave the whole chunks (``bag recover``)
+                    self._stream.truncate(good)
+                    info.size = good
+                except (OSError, ValueError):
+                    pass
+            try:
+                self._stream.close()
+            except OSError:
+                pass
+            info.closed = True
+        try:
+            self._write_metadata_yaml(durable=True)
+        except OSError:
+            try:
+                (self.path / 'metadata.yaml.tmp').unlink()
+            except OSError:
+                pass
+        self._event(
+            'error',
+            f'recording stopped: {error.strerror or error}; {info.name} '
+            f'keeps its {info.message_count} messages in whole chunks',
+            info.name,
+        )
 
     # -- internals --
 
     def _operation(self):
         return _Operation(self)
 
-    def _close_chunk(self):
-        if self._chunk_min_ns is None:
-            return
-        self._writer.flush()  # finishes the chunk in progress: records, message indexes
-        self._chunk_bytes = 0
-        self._chunk_min_ns = self._chunk_max_ns = None
-        if self._fsync:
-            os.fsync(self._stream.fileno())
-
-    def _sync(self):
-        self._stream.flush()
-        if self._fsync:
-            os.fsync(self._stream.fileno())
-
     def _metadata(self):
+        counts = {}
+        for f in self._files:
+            for channel_id, n in f.counts.items():
+                counts[channel_id] = counts.get(channel_id, 0) + n
+        used = [f for f in self._files if f.message_count]
+        start = min((f.start_ns for f in used), default=None)
+        end = max((f.end_ns for f in used), default=None)
         return _bag_metadata(
-            self.file_name,
+            [f.entry() for f in self._files],
             self._topics,
-            self._counts,
-            self._start_ns,
-            self._end_ns,
+            counts,
+            start,
+            end,
             self._custom_data,
             self._ros_distro,
         )

@@ -364,26 +364,44 @@ def test_exit_finishes_the_file_on_error(tmp_path):
     assert message.data.angular_velocity.x == 0.2
 
 
-def test_close_from_inside_a_write_is_deferred(tmp_path):
-    """A signal handler calling close() while write() runs on the same thread."""
+class _Interrupting(list):
+    """The queue of the chunk in progress, interrupted by a 'signal' right after an append."""
+
+    def __init__(self, bag, items):
+        super().__init__(items)
+        self.bag = bag
+
+    def append(self, item):
+        super().append(item)
+        self.bag.close()  # what the old handlers did: close, then raise
+        raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize('where', ['before the record is queued', 'after'])
+def test_a_handler_that_closes_and_raises_inside_a_write_leaves_whole_records(tmp_path, where):
+    """Issue 11 item 4: a handler closing the bag and raising KeyboardInterrupt in the
+    middle of write() must leave the records written before whole, the file finished."""
     bag = BagWriter(tmp_path / 'bag', chunk_duration_ns=None)
     bag.add_topic('/imu', 'sensor_msgs/msg/Imu')
-    add_message = bag._writer.add_message
-    calls = []
+    for i in range(5):
+        bag.write('/imu', roll_to_imu(i, 0.0, float(i), 'f'), i + 1)
+    if where == 'after':
+        bag._pending = _Interrupting(bag, bag._pending)
+    else:
 
-    def interrupted(*args, **kwargs):
-        add_message(*args, **kwargs)
-        calls.append(bag.closed)
-        bag.close()  # what the handler does; the write still has bookkeeping to do
-        calls.append(bag.closed)
+        def interrupted(*args):
+            bag.close()
+            raise KeyboardInterrupt
 
-    bag._writer.add_message = interrupted
-    bag.write('/imu', roll_to_imu(0, 0.0, 0.5, 'f'), 1)
-    assert calls == [False, False]
+        bag._split_wanted = interrupted
+    with pytest.raises(KeyboardInterrupt):
+        bag.write('/imu', roll_to_imu(5, 0.0, 5.0, 'f'), 6)
     assert bag.closed
+    expected = [float(i) for i in range(6 if where == 'after' else 5)]
     with BagReader(tmp_path / 'bag') as reader:
-        assert [m.data.angular_velocity.x for m in reader.messages()] == [0.5]
-    assert read_metadata_yaml(tmp_path / 'bag')['message_count'] == 1
+        assert reader.verify() == len(expected)
+        assert [m.data.angular_velocity.x for m in reader.messages()] == expected
+    assert read_metadata_yaml(tmp_path / 'bag')['message_count'] == len(expected)
 
 
 def test_close_from_a_real_signal_handler(tmp_path):

@@ -218,15 +218,13 @@ def _messages(n, rng):
     return out
 
 
-@pytest.fixture(scope='module', params=['write', 'write_many', 'fallback'])
+@pytest.fixture(scope='module', params=['write', 'write_many'])
 def suite_bag(request, tmp_path_factory):
     path = tmp_path_factory.mktemp(request.param) / 'bag'
     messages = _messages(400, np.random.default_rng(8))
     with BagWriter(path, chunk_duration_ns=500_000_000) as bag:
         for topic, (type_name, _) in messages.items():
             bag.add_topic(topic, type_name)
-        if request.param == 'fallback':
-            bag._bulk = False  # a writer without mcap's private state
         if request.param == 'write':
             merged = sorted((m[0], topic, m) for topic, (_, ms) in messages.items() for m in ms)
             for log, topic, m in merged:
