@@ -24,14 +24,17 @@ from .convert import (
 )
 from .errors import BagCorruptError
 from .mcap_io import (
+    BagEvent,
     BagMessage,
     BagReader,
+    BagWriteError,
     BagWriter,
     RawMessage,
     TopicInfo,
     bag_info,
     format_info,
     read_metadata_yaml,
+    resolve_bag_path,
 )
 from .qos import default_qos_profile
 from .recovery import LostChunk, RecoveryReport, recover_bag
@@ -46,8 +49,10 @@ from .schema import (
 
 __all__ = [
     'BagCorruptError',
+    'BagEvent',
     'BagMessage',
     'BagReader',
+    'BagWriteError',
     'BagWriter',
     'ImuBatch',
     'JointStateArrays',
@@ -73,6 +78,7 @@ __all__ = [
     'ns_to_stamp',
     'read_metadata_yaml',
     'recover_bag',
+    'resolve_bag_path',
     'roll_to_imu',
     'roll_to_imu_batch',
     'ros2msg_definition',

@@ -80,6 +80,11 @@ def run(
 
     A node that refuses its parameters at start-up raises: the message (which names the
     parameter) is logged as fatal and the exit code is 1.
+
+    SIGINT and SIGTERM (:class:`gyro_nodes.stop.StopSignals`, in place of rclpy's handlers)
+    only set a flag: the spin ends at the end of the callback in progress, then the node is
+    destroyed (the error estimator finishes its bag there) and the exit code is 0. Nothing
+    is interrupted in the middle of a callback, so no record of a bag is cut.
     """
     import rclpy
     from rclpy.exceptions import (
@@ -91,8 +96,10 @@ def run(
     from rclpy.task import Future
 
     from gyro_nodes.core.errors import ParameterError
+    from gyro_nodes.stop import StopSignals
 
     rclpy.init(args=args)
+    stop = StopSignals().__enter__()  # after rclpy.init, whose handlers it replaces
     node = None
     code = 0
     try:
@@ -115,16 +122,21 @@ def run(
             # rclpy.spin(node, executor) would call spin_once() without a timeout, which
             # rclpy 7.1.6's EventsExecutor never returns from: spin in slices instead
             never = Future()
-            while rclpy.ok() and not (finished is not None and finished(node)):
-                executor.spin_until_future_complete(never, timeout_sec=0.5)
+            while (
+                rclpy.ok() and not stop.requested and not (finished is not None and finished(node))
+            ):
+                executor.spin_until_future_complete(never, timeout_sec=0.2)
         finally:
             executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            stop.__exit__(None, None, None)
     return code
 
 

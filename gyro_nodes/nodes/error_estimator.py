@@ -88,6 +88,7 @@ from msgs_util.diagnostics import (
     serialize_float64_multi_array,
 )
 
+from . import _bag_params
 from ._common import QOS_DATA, QOS_LATCHED, parse_roll_info, run
 from ._params import ParameterTable, Spec, float_spec
 
@@ -172,6 +173,8 @@ SPECS = [
         'fsync each chunk of the bag (for power loss; a killed process loses no more without)',
         read_only=True,
     ),
+    # splitting and retention (gyro_nodes.nodes._bag_params): 0 is off
+    *_bag_params.SPECS,
 ]
 
 _REPLAY_MAX = 1_000_000
@@ -183,60 +186,8 @@ _STAMPED = ('std_msgs/Header', 'builtin_interfaces/Time')  # first field: the lo
 # ------------------------------------------------------------------------------------------
 # the bag
 # ------------------------------------------------------------------------------------------
-class _BagLog:
-    """The node's recording: a :class:`msgs_util.BagWriter` and the topics added to it."""
-
-    def __init__(self, node, path, chunk_s, fsync):
-        from msgs_util import BagWriter
-
-        self.node = node
-        self.path = path
-        self.writer = BagWriter(
-            path,
-            chunk_duration_ns=int(round(chunk_s * 1e9)),
-            fsync=fsync,
-            custom_data={'gyro_nodes': f'error_estimator {node.get_fully_qualified_name()}'},
-        )
-        self.count = 0
-        self._topics = set()
-
-    def topic(self, name, type_name, qos):
-        """Add topic ``name`` (once) with the QoS profile (or depth) it is offered with."""
-        if name not in self._topics:
-            self.writer.add_topic(
-                name, type_name, [{'depth': qos} if isinstance(qos, int) else qos]
-            )
-            self._topics.add(name)
-
-    def log_time(self, stamp_ns=None):
-        """The stamp if there is one, else the node clock, else (sim time not yet received)
-        the system clock."""
-        if stamp_ns is not None and stamp_ns > 0:
-            return stamp_ns
-        now = self.node.get_clock().now().nanoseconds
-        return now if now > 0 else time.time_ns()
-
-    def write(self, name, data, stamp_ns=None):
-        if self.writer.closed:
-            return
-        try:
-            self.writer.write(name, data, self.log_time(stamp_ns))
-        except (OSError, ValueError) as e:
-            self.node.get_logger().error(f'bag {self.path}: recording stopped: {e}')
-            self.close()
-            return
-        self.count += 1
-
-    def flush(self):
-        if not self.writer.closed:
-            try:
-                self.writer.flush()
-            except (OSError, ValueError) as e:
-                self.node.get_logger().error(f'bag {self.path}: recording stopped: {e}')
-                self.close()
-
-    def close(self):
-        self.writer.close()
+class _BagLog(_bag_params.BagLog):
+    """The node's recording (:class:`gyro_nodes.nodes._bag_params.BagLog`)."""
 
 
 def _stamp_of(raw):
@@ -508,12 +459,7 @@ class ErrorEstimatorNode(Node):
         values = self._table.values
         built = self._build(values)
         if values['bag_path']:
-            try:
-                self._bag = _BagLog(
-                    self, values['bag_path'], values['bag_chunk_s'], values['bag_fsync']
-                )
-            except OSError as e:  # it exists and is not empty, no permission...
-                raise ParameterError('bag_path', values['bag_path'], str(e)) from None
+            self._bag = _BagLog.from_values(self, values)
         self._configure(built)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _STATS_QOS)
         self._extras = [_Extra(self, e) for e in values['bag_extra_topics']] if self._bag else []
@@ -522,7 +468,7 @@ class ErrorEstimatorNode(Node):
             self._flush_timer = self.create_timer(
                 values['bag_chunk_s'], self._bag.flush, clock=self._steady_clock()
             )
-            self.get_logger().info(f'recording into {values["bag_path"]}')
+            self.get_logger().info(f'recording into {self._bag.path}')
         self.create_subscription(
             ParameterEvent,
             '/parameter_events',
@@ -690,6 +636,8 @@ class ErrorEstimatorNode(Node):
                 if bag is not None:
                     bag.topic(pub.topic_name, 'std_msgs/msg/Float64MultiArray', _STATS_QOS)
                     bag.write(pub.topic_name, data, stamp_ns)
+        if bag is not None:
+            statuses.append(Status(*bag.status()))
         arr = serialize_diagnostic_array(stamp_ns, statuses)
         self._diag_pub.publish(arr)
         if bag is not None:
@@ -718,27 +666,10 @@ class ErrorEstimatorNode(Node):
         return super().destroy_node()
 
 
-def _finish_bag_on_signals(node):
-    """SIGINT and SIGTERM: finish ``node``'s bag at once, then stop as Ctrl-C does.
-
-    These replace rclpy's handlers (which would only shut the context down). A signal that
-    arrives inside a write of the bag finishes the file when that write returns
-    (:meth:`msgs_util.BagWriter.close`), never in the middle of a record.
-    """
-    import signal
-
-    def handler(signum, frame):
-        node.close_bag()
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
-    return node
-
-
 def main(args=None):
-    """Executable ``error_estimator``; SIGINT and SIGTERM finish its bag before it exits."""
-    return run(lambda: _finish_bag_on_signals(ErrorEstimatorNode()), args)
+    """Executable ``error_estimator``; SIGINT and SIGTERM finish its bag before it exits
+    (the spin stops between two callbacks, then the node is destroyed: :func:`run`)."""
+    return run(ErrorEstimatorNode, args)
 
 
 if __name__ == '__main__':
