@@ -11,13 +11,18 @@ __all__ = ['configure', 'run']
 
 def configure(p):
     sub = p.add_subparsers(dest='bag_command', metavar='BAG_COMMAND', required=True)
-    info = sub.add_parser('info', help='topics, types, counts and time range of a bag',
-                          description='topics, types, counts and time range of a bag, as '
-                          '`ros2 bag info` shows them')
+    info = sub.add_parser(
+        'info',
+        help='topics, types, counts and time range of a bag',
+        description='topics, types, counts and time range of a bag, as `ros2 bag info` shows them',
+    )
     info.add_argument('bag', metavar='BAG', help='bag directory or .mcap file')
-    rec = sub.add_parser('recover', help='write a complete, indexed bag of what is intact',
-                         description='read a bag left broken by a crash or corruption and '
-                         'write a complete, indexed bag of every intact message')
+    rec = sub.add_parser(
+        'recover',
+        help='write a complete, indexed bag of what is intact',
+        description='read a bag left broken by a crash or corruption and '
+        'write a complete, indexed bag of every intact message',
+    )
     rec.add_argument('broken', metavar='BROKEN', help='broken bag directory or .mcap file')
     rec.add_argument('--out', required=True, metavar='FIXED', help='output bag directory')
 
@@ -29,6 +34,9 @@ def run(args):
     if args.bag_command == 'info':
         print(format_info(bag_info(args.bag)))
         return 0
-    report = recover_bag(args.broken, args.out)
+    from .stop import StopSignals
+
+    with StopSignals() as stop:
+        report = recover_bag(args.broken, args.out, stop=stop)
     print(report.format())
-    return 0
+    return stop.exit_code

@@ -199,6 +199,8 @@ class ReplayResult:
     roll_s : float
         Roll time covered (last stamp - first stamp).
     out : str
+    stopped : str or None
+        The signal that stopped the replay early (``'SIGTERM'``), None if it ran to the end.
     """
 
     summaries: dict
@@ -209,6 +211,7 @@ class ReplayResult:
     roll_s: float
     out: str
     theory: dict = None     # '<ns>/<model>/<channel>' -> theory_source, predicted_std, ...
+    stopped: str = None
 
 
 def _label(ns, model):
@@ -304,7 +307,7 @@ def _rows(payloads):
 
 def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=None,
                roll=None, publish_hz=None, copy_input=False, chunk_s=1.0, block=65536,
-               progress=None):
+               progress=None, split=None, stop=None):
     """Replay the roll of ``bag`` through the instruments and the estimator into ``out``.
 
     Parameters
@@ -335,6 +338,12 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
         Roll samples decoded and simulated at once.
     progress : callable, optional
         ``progress(done_messages, total_messages)`` after each block.
+    split : dict, optional
+        Split and retention of ``out``: :class:`msgs_util.BagWriter` keyword arguments
+        (``max_duration_ns``, ``max_size_bytes``, ``keep_files``, ``keep_bytes``).
+    stop : gyro_nodes.stop.StopSignals, optional
+        When it is requested, the replay ends after the block in progress and ``out`` is
+        finished with what was replayed (``ReplayResult.stopped``).
 
     Returns
     -------
@@ -401,7 +410,7 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
         by_params = {s.params_topic: s for s in ships.values() if s.params_topic}
 
         writer = BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
-                           custom_data={'gyro_nodes': 'replay'})
+                           custom_data={'gyro_nodes': 'replay'}, **(split or {}))
         output = _Output(writer)
         try:
             if copy_input:
@@ -439,6 +448,8 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
                     if pending >= block:
                         flush()
                         pending = 0
+                        if stop is not None and stop.requested:
+                            break
                     continue
                 ship = by_params[topic]
                 for log_time, data in zip(log_times.tolist(), datas):
@@ -463,8 +474,9 @@ def replay_bag(bag, out, *, imu_topic=None, axis='x', models=None, param_file=No
     from .identify_cli import replay_theory
 
     return ReplayResult(summaries, instruments, state['count'], dict(output.written),
-                        time.perf_counter() - wall0, roll_s, os.fspath(out),
-                        replay_theory(ships, summaries))
+                        time.perf_counter() - wall0, roll_s, os.fspath(writer.path),
+                        replay_theory(ships, summaries),
+                        stop.name if stop is not None and stop.requested else None)
 
 
 def _qos_of(reader, topic, default=None):
@@ -635,18 +647,20 @@ def _publish(estimator, output, stamp_ns):
 # roll bags
 # ------------------------------------------------------------------------------------------
 def write_roll_bag(out, roll, rate_hz, duration_s, seed, *, t0_ns=DEFAULT_T0_NS,
-                   frame_id='base_link', namespace='', chunk_s=1.0, block=65536):
+                   frame_id='base_link', namespace='', chunk_s=1.0, block=65536, stop=None):
     """Write the roll of the roll generator node into a bag, offline and reproducibly.
 
     ``<namespace>/roll/imu`` carries ``round(duration_s * rate_hz)`` samples of the exact
     generator seeded with ``seed`` (the node's first stream), stamped on the node's grid
     ``t0_ns + k / rate_hz``, log time = stamp; ``<namespace>/roll/params`` one record at
-    ``t0_ns``. Same arguments, same library versions: the same bytes.
+    ``t0_ns``. Same arguments, same library versions: the same bytes. With ``stop`` (a
+    :class:`gyro_nodes.stop.StopSignals`) requested, the bag ends after the block in
+    progress, finished.
 
     Returns
     -------
     int
-        The number of roll samples.
+        The number of roll samples written.
     """
     from std_msgs.msg import String
 
@@ -672,7 +686,10 @@ def write_roll_bag(out, roll, rate_hz, duration_s, seed, *, t0_ns=DEFAULT_T0_NS,
         bag.add_topic(imu_topic, _IMU, [_qos(_QOS_DATA)])
         bag.add_topic(params_topic, _STRING, [_qos(_QOS_LATCHED)])
         bag.write(params_topic, serialize_message(String(data=text)), t0_ns)
+        written = 0
         for k0 in range(0, n, block):
+            if stop is not None and stop.requested:
+                break
             m = min(block, n - k0)
             _, x, angle = gen.next_measured(m)      # the angle with the IMU's noise, if any
             k = np.arange(k0, k0 + m, dtype=np.int64)
@@ -682,7 +699,8 @@ def write_roll_bag(out, roll, rate_hz, duration_s, seed, *, t0_ns=DEFAULT_T0_NS,
             else:
                 rows = roll_to_imu_batch(t, angle, x[:, 1], frame_id)
             bag.write_many([(imu_topic, t, rows)])
-    return n
+            written += m
+    return written
 
 
 def _chunk_ns(chunk_s):
@@ -735,6 +753,9 @@ def configure(p):
                    help='also copy the roll topics into OUT_BAG')
     p.add_argument('--chunk-s', type=float, default=1.0, metavar='SECONDS',
                    help='log time spanned by a chunk of OUT_BAG (default 1)')
+    from .nodes.demo import add_split_arguments
+
+    add_split_arguments(p)
     p.add_argument('--json', action='store_true', help='one JSON object on stdout')
 
 
@@ -779,11 +800,17 @@ def _jsonable(x):
 @exits_on_bag_errors
 def run(args):
     """``gyro-errors replay``; returns the exit code (3 for a damaged bag)."""
-    result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
-                        models=args.models, param_file=args.param_file,
-                        roll=_key_values(args.roll, '--roll', args.roll_file),
-                        publish_hz=args.publish_hz, copy_input=args.copy_input,
-                        chunk_s=args.chunk_s)
+    from .nodes._bag_params import writer_options
+    from .nodes.demo import split_params
+    from .stop import StopSignals
+
+    split = writer_options(*split_params(args).values())
+    with StopSignals() as stop:
+        result = replay_bag(args.bag, args.out, imu_topic=args.imu_topic, axis=args.axis,
+                            models=args.models, param_file=args.param_file,
+                            roll=_key_values(args.roll, '--roll', args.roll_file),
+                            publish_hz=args.publish_hz, copy_input=args.copy_input,
+                            chunk_s=args.chunk_s, split=split, stop=stop)
     if args.json:
         summaries = {k: {**v, **(result.theory or {}).get(k, {})}
                      for k, v in result.summaries.items()}
@@ -793,6 +820,10 @@ def run(args):
         print(json.dumps(_jsonable(doc), allow_nan=False))
     else:
         print(_table(result))
+    if result.stopped:
+        print(f'gyro-errors: stopped by {result.stopped}: {result.out} holds the replay of '
+              f'the first {result.roll_s:.0f} s of roll', file=sys.stderr)
+        return stop.exit_code
     return 0
 
 
@@ -822,8 +853,16 @@ def run_roll_bag(args):
     given = _key_values(args.roll, '--roll', args.roll_file)
     given.pop('rate_hz', None)
     roll = RollProcess.from_params(given)
-    n = write_roll_bag(args.out, roll, args.rate, args.duration, args.seed, t0_ns=args.t0_ns,
-                       frame_id=args.frame_id, namespace=args.namespace, chunk_s=args.chunk_s)
+    from .stop import StopSignals
+
+    with StopSignals() as stop:
+        n = write_roll_bag(args.out, roll, args.rate, args.duration, args.seed,
+                           t0_ns=args.t0_ns, frame_id=args.frame_id, namespace=args.namespace,
+                           chunk_s=args.chunk_s, stop=stop)
     print(f'{args.out}: {n} roll samples ({roll.form} form, {args.rate:g} Hz, seed '
           f'{args.seed})')
+    if stop.requested:
+        print(f'gyro-errors: stopped by {stop.name}: the bag is finished, shorter',
+              file=sys.stderr)
+        return stop.exit_code
     return 0

@@ -399,6 +399,10 @@ class BagWriter:
     opener : callable, optional
         ``opener(path)`` returns the binary file object of a new MCAP file (default
         ``open(path, 'xb', buffering=0)``): for tests that inject file-system errors.
+    reserve_bytes : int, optional
+        Space kept on the disk for finishing the bag after a disk error: a file
+        ``.gyro_reserve`` of this size in the bag directory (default 1 MiB; 0: none),
+        removed before the open file is finished after a disk error, and at close.
 
     Notes
     -----
@@ -414,10 +418,13 @@ class BagWriter:
     this module (:class:`BagReader`, recovery) reads the files as one bag.
 
     Disk errors: an ``OSError`` while writing (a full disk, an I/O error) stops the
-    recording. The open file is cut back to its last complete chunk and finished if the
-    summary still fits, ``metadata.yaml`` rewritten if it can be; the call that met the
-    error raises :class:`BagWriteError` (an ``OSError``) and later ones ``ValueError``.
-    Nothing is retried: a writer that failed stays closed, and :attr:`error` keeps why.
+    recording. The reserve file is removed, the open file is cut back to its last complete
+    chunk and finished (its summary takes about 100 bytes per chunk and a few KiB: a file
+    of up to about 8000 chunks finishes in the default reserve), ``metadata.yaml`` is
+    rewritten; where even that does not fit, the file keeps its whole chunks without a
+    footer (``bag recover`` gets them all back). The call that met the error raises
+    :class:`BagWriteError` (an ``OSError``) and later ones ``ValueError``. Nothing is
+    retried: a writer that failed stays closed, and :attr:`error` keeps why.
 
     :meth:`close` is idempotent, and safe from several threads and from a signal handler
     (if the handler interrupted a call of the same thread, the close is deferred to the
@@ -448,6 +455,7 @@ class BagWriter:
         keep_bytes=None,
         on_event=None,
         opener=None,
+        reserve_bytes=1024 * 1024,
     ):
         if chunk_duration_ns is not None:
             chunk_duration_ns = _ns(chunk_duration_ns, 'chunk_duration_ns')
@@ -507,6 +515,13 @@ class BagWriter:
         self._split_due = False
         self._last_metadata_ns = time.monotonic_ns()
         self._stream = None
+        self._reserve = self.path / '.gyro_reserve' if reserve_bytes else None
+        if self._reserve is not None:
+            with open(self._reserve, 'xb') as out:
+                out.write(bytes(int(reserve_bytes)))
+                out.flush()
+                if fsync:
+                    os.fsync(out.fileno())
         self._open_next()
         self._write_metadata_yaml(durable=True)
 
@@ -1232,10 +1247,19 @@ class BagWriter:
         except BagWriteError:
             return  # _fail finished what could be
         self._closed = True
+        self._release_reserve()
         try:
             self._write_metadata_yaml(durable=True)
         except OSError as error:
             self.error = error
+
+    def _release_reserve(self):
+        if self._reserve is not None:
+            try:
+                self._reserve.unlink()
+            except OSError:
+                pass
+            self._reserve = None
 
     # -- disk errors --
 
@@ -1260,6 +1284,7 @@ class BagWriter:
         self._pending = []
         self._pending_bytes = 0
         self._chunk_min_ns = self._chunk_max_ns = None
+        self._release_reserve()  # room for the summary and metadata.yaml
         info = self._file
         if not info.closed:
             good = info.good

@@ -324,7 +324,11 @@ class _Recovery:
         self.write(scan, [message])
 
 
-def recover_bag(broken_path, out_path):
+class _Stopped(Exception):
+    """A stop was requested (a signal): end the scan between two chunks."""
+
+
+def recover_bag(broken_path, out_path, stop=None):
     """Recover every intact message of a broken bag into a new, complete bag.
 
     Parameters
@@ -334,6 +338,9 @@ def recover_bag(broken_path, out_path):
         corrupted. Neither its summary nor its footer is needed.
     out_path : str or os.PathLike
         The bag directory to create (must not exist, or be empty).
+    stop : object with a ``requested`` attribute, optional
+        Checked between chunks (e.g. :class:`gyro_nodes.stop.StopSignals`): once true, the
+        output is finished with what was recovered so far, and the report says so.
 
     Returns
     -------
@@ -364,9 +371,23 @@ def recover_bag(broken_path, out_path):
     ros_distro = (metadata or {}).get('ros_distro') or None
     writer = BagWriter(out_path, fsync=False, custom_data=custom_data, ros_distro=ros_distro)
     recovery = _Recovery(writer, metadata)
+    if stop is not None:
+        on_chunk, on_message = recovery.on_chunk, recovery.on_message
+
+        def checked(call):
+            def run(*args):
+                if stop.requested:
+                    raise _Stopped
+                call(*args)
+
+            return run
+
+        recovery.on_chunk, recovery.on_message = checked(on_chunk), checked(on_message)
     scans = []
     try:
         for index, file in enumerate(files):
+            if stop is not None and stop.requested:
+                raise _Stopped
             recovery.file_index = index
             with open(file, 'rb') as stream:
                 size = os.fstat(stream.fileno()).st_size
@@ -378,9 +399,14 @@ def recover_bag(broken_path, out_path):
                         scan = _records.scan_file(data, recovery.on_chunk, recovery.on_message)
             recovery.add_known_topics(scan)
             scans.append((file, scan))
+    except _Stopped:
+        recovery.problems.append(
+            'stopped by a signal before the end of the source: the output holds what was '
+            'recovered up to there'
+        )
     finally:
         writer.close()
-    for path in (writer.mcap_path, out_path / 'metadata.yaml'):
+    for path in (*writer.files, out_path / 'metadata.yaml'):
         with open(path, 'rb') as stream:
             os.fsync(stream.fileno())
     if not any(scan.channels for _, scan in scans):

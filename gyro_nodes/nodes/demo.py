@@ -54,12 +54,18 @@ RECORDED_ROLLS = ['rivkin/roll/imu:sensor_msgs/msg/Imu', 'roitenberg/roll/imu:se
 
 
 def demo_specs(
-    rate_hz=DEFAULT_RATE_HZ, seed=1, duration_s=DEFAULT_DURATION_S, realtime=False, out=None
+    rate_hz=DEFAULT_RATE_HZ,
+    seed=1,
+    duration_s=DEFAULT_DURATION_S,
+    realtime=False,
+    out=None,
+    bag_params=None,
 ):
     """The demo's nodes as :class:`gyro_nodes.nodes.suite.NodeSpec` (the ones of demo.yaml).
 
     With ``out``, the error estimator records into that bag (its ``bag_path``): its inputs,
-    the rolls' parameters, its statistics and diagnostics, and the rolls themselves.
+    the rolls' parameters, its statistics and diagnostics, and the rolls themselves;
+    ``bag_params`` adds estimator parameters (``bag_max_duration_s``...).
     """
     from .suite import NodeSpec
 
@@ -69,6 +75,7 @@ def demo_specs(
             'bag_path': str(out),
             'bag_extra_topics': list(RECORDED_ROLLS),
             'bag_fsync': False,
+            **(bag_params or {}),
         }
 
     gen = {'rate_hz': float(rate_hz), 'realtime': bool(realtime), 'duration_s': float(duration_s)}
@@ -140,12 +147,67 @@ def configure(parser):
         help='record the run into this rosbag2 (MCAP) directory: the error estimator logs '
         'the rolls, the instrument outputs, its statistics and /diagnostics (its bag_path)',
     )
+    add_split_arguments(parser)
     parser.add_argument(
         '--realtime',
         action='store_true',
         help='run the roll in real time (wall clock) instead of as fast as '
         'possible on simulated time',
     )
+
+
+def add_split_arguments(parser):
+    """``--bag-max-duration``, ``--bag-max-size-mb``, ``--bag-keep-mb``, ``--bag-keep-files``:
+    split and retention of the output bag (the estimator's parameters of these names)."""
+    parser.add_argument(
+        '--bag-max-duration',
+        type=float,
+        default=0.0,
+        metavar='SECONDS',
+        help='split the output bag into files spanning this much log time (0: one file)',
+    )
+    parser.add_argument(
+        '--bag-max-size-mb',
+        type=float,
+        default=0.0,
+        metavar='MIB',
+        help='split the output bag into files of about this size (0: one file)',
+    )
+    parser.add_argument(
+        '--bag-keep-mb',
+        type=float,
+        default=0.0,
+        metavar='MIB',
+        help='retention: remove the oldest files of a split bag beyond this size (0: keep all)',
+    )
+    parser.add_argument(
+        '--bag-keep-files',
+        type=int,
+        default=0,
+        metavar='N',
+        help='retention: keep at most this many files of a split bag (0: keep all)',
+    )
+
+
+def split_params(args):
+    """The estimator's ``bag_*`` split parameters of :func:`add_split_arguments`' options,
+    checked (:func:`gyro_nodes.nodes._bag_params.writer_options`)."""
+    from ._bag_params import writer_options
+
+    values = {
+        'max_duration_s': float(args.bag_max_duration),
+        'max_size_mb': float(args.bag_max_size_mb),
+        'keep_mb': float(args.bag_keep_mb),
+        'keep_files': int(args.bag_keep_files),
+    }
+    options = {
+        'max_duration_s': 'bag-max-duration',
+        'max_size_mb': 'bag-max-size-mb',
+        'keep_mb': 'bag-keep-mb',
+        'keep_files': 'bag-keep-files',
+    }
+    writer_options(**values, name=lambda key: '--' + options[key])
+    return {f'bag_{k}': v for k, v in values.items()}
 
 
 def add_demo_parser(subparsers):
@@ -257,8 +319,10 @@ def run_demo(args):
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     import rclpy
     from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
 
     from gyro_nodes.core.errors import ParameterError
+    from gyro_nodes.stop import StopSignals
 
     from .suite import InProcessSuite
 
@@ -266,42 +330,54 @@ def run_demo(args):
         raise ParameterError('duration', args.duration, 'must be a finite number > 0')
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ParameterError('rate', args.rate, 'must be a finite number > 0')
-    context = Context()
-    rclpy.init(context=context, args=[])
-    suite = None
-    recorded = None
-    try:
-        suite = InProcessSuite(
-            demo_specs(args.rate, args.seed, args.duration, args.realtime, out=args.out),
-            context,
-            sim_time=not args.realtime,
-        )
-        # the estimator learns its instruments' models over services: wait for that
-        # before the roll starts, so that every sample goes to a statistic with its theory
-        if not suite.wait_ready(30.0):
-            print('warning: the estimator has no theory yet, starting anyway', file=sys.stderr)
-        est = suite.estimators[0]
-        if args.out and not suite.spin_until(lambda: est.recording_ready, 10.0):
-            print('warning: the rolls are not recorded from the start', file=sys.stderr)
-        progress = _Progress(args.duration)
-        gens = suite.generators
+    bag_params = split_params(args) if args.out else {}
+    with StopSignals() as stop:
+        context = Context()
+        rclpy.init(context=context, args=[], signal_handler_options=SignalHandlerOptions.NO)
+        suite = None
+        recorded = None
+        summaries = {}
+        try:
+            suite = InProcessSuite(
+                demo_specs(
+                    args.rate, args.seed, args.duration, args.realtime, args.out, bag_params
+                ),
+                context,
+                sim_time=not args.realtime,
+            )
+            suite.should_stop = lambda: stop.requested
+            # the estimator learns its instruments' models over services: wait for that
+            # before the roll starts, so that every sample goes to a statistic with its theory
+            if not suite.wait_ready(30.0) and not stop.requested:
+                print('warning: the estimator has no theory yet, starting anyway', file=sys.stderr)
+            est = suite.estimators[0]
+            if args.out and not suite.spin_until(lambda: est.recording_ready, 10.0):
+                if not stop.requested:
+                    print('warning: the rolls are not recorded from the start', file=sys.stderr)
+            progress = _Progress(args.duration)
+            gens = suite.generators
 
-        def tick():
-            progress.show(min(g.published for g in gens) / args.rate)
+            def tick():
+                progress.show(min(g.published for g in gens) / args.rate)
 
-        suite.run(on_tick=tick)
-        progress.show(min(g.published for g in gens) / args.rate, final=True)
-        est.publish_now()
-        summaries = est.summaries()
-        if est.bag is not None:
-            recorded = est.bag
-    finally:
-        if suite is not None:
-            suite.close()  # destroys the estimator: its bag is finished
-        rclpy.try_shutdown(context=context)
+            if not stop.requested:
+                suite.run(on_tick=tick)
+            progress.show(min(g.published for g in gens) / args.rate, final=True)
+            est.publish_now()
+            summaries = est.summaries()
+            if est.bag is not None:
+                recorded = est.bag
+        finally:
+            if suite is not None:
+                suite.close()  # destroys the estimator: its bag is finished
+            rclpy.try_shutdown(context=context)
     print('\n'.join(_table(summaries)))
     if recorded is not None:
-        print(f'\nbag: {args.out} ({recorded.message_count} messages)')
+        print(f'\nbag: {recorded.path} ({recorded.message_count} messages)')
+    if stop.requested:
+        done = min(g.published for g in gens) / args.rate if suite is not None else 0.0
+        print(f'stopped by {stop.name} after {done:.0f} s of roll', file=sys.stderr)
+        return stop.exit_code
     bad = [
         n
         for n, d in summaries.items()

@@ -182,6 +182,8 @@ class InProcessSuite:
         self.nodes.append(self.helper)
         for n in self.nodes:
             self.executor.add_node(n)
+        #: ``should_stop()`` true ends every wait of the suite early (a stop signal)
+        self.should_stop = lambda: False
 
     def _timer(self, period_s, callback):
         from rclpy.clock import Clock, ClockType
@@ -198,7 +200,7 @@ class InProcessSuite:
         def tick():
             if on_tick is not None:
                 on_tick()
-            if not done.done() and predicate():
+            if not done.done() and (predicate() or self.should_stop()):
                 done.set_result(True)
 
         timer = self._timer(period_s, tick)
