@@ -168,8 +168,9 @@ def main(argv=None):
             cmd = [sys.executable, __file__, '--days', str(args.days), '--rate', str(args.rate),
                    '--split-h', str(args.split_h), '--seed', str(args.seed),
                    '--child', str(tmp / name), str(tmp / f'{name}.json'), *extra]
-            # a domain of its own for each run: the two suites use the same topic names
-            env = {**os.environ, 'ROS_DOMAIN_ID': str((base + 101 * k) % 232)}
+            # a domain of its own for each run (the two suites use the same topic names, /clock
+            # among them): give the benchmark a ROS_DOMAIN_ID no other session uses, and the next
+            env = {**os.environ, 'ROS_DOMAIN_ID': str((base + k) % 233)}
             procs.append((name, subprocess.Popen(cmd, env=env)))
         for name, proc in procs:
             if proc.wait() != 0:

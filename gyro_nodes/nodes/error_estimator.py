@@ -47,8 +47,11 @@ bag can be replayed). Log times are the header stamps of stamped messages (roll 
 before the stream's first sample), else the node clock. A chunk closes when its log times
 span ``bag_chunk_s`` (default 1 s), and a timer flushes the chunk in progress every
 ``bag_chunk_s`` of wall time: a process killed with SIGKILL loses at most that much
-(``gyro-errors bag recover``). SIGINT and SIGTERM finish the file (the handlers of
-:func:`main`), as does destroying the node.
+(``gyro-errors bag recover``). SIGINT and SIGTERM finish the file (the spin of :func:`main`
+stops between callbacks), as does destroying the node. Splitting (``bag_max_duration_s``,
+``bag_max_size_mb``), retention (``bag_keep_mb``, ``bag_keep_files``), ``{time}`` in
+``bag_path``, clock steps and disk errors: :mod:`gyro_nodes.nodes._bag_params`; the
+recording's status is ``<node>/bag`` on ``/diagnostics``.
 
 Limits (``limits``, string array), one entry per rule, the first whose pattern matches the
 status name applies::
