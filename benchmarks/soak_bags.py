@@ -165,9 +165,22 @@ def main(argv=None):
         procs = []
         base = int(os.environ['ROS_DOMAIN_ID'])
         for k, (name, extra) in enumerate((('split', []), ('single', ['--no-split']))):
-            cmd = [sys.executable, __file__, '--days', str(args.days), '--rate', str(args.rate),
-                   '--split-h', str(args.split_h), '--seed', str(args.seed),
-                   '--child', str(tmp / name), str(tmp / f'{name}.json'), *extra]
+            cmd = [
+                sys.executable,
+                __file__,
+                '--days',
+                str(args.days),
+                '--rate',
+                str(args.rate),
+                '--split-h',
+                str(args.split_h),
+                '--seed',
+                str(args.seed),
+                '--child',
+                str(tmp / name),
+                str(tmp / f'{name}.json'),
+                *extra,
+            ]
             # a domain of its own for each run (the two suites use the same topic names, /clock
             # among them): give the benchmark a ROS_DOMAIN_ID no other session uses, and the next
             env = {**os.environ, 'ROS_DOMAIN_ID': str((base + k) % 233)}
@@ -210,7 +223,8 @@ def main(argv=None):
         spread <= 0.10
         and not differing
         and checks['split']['files'] > 1
-        and checks['split']['messages'] == checks['split']['metadata_message_count']
+        and checks['split']['messages']
+        == checks['split']['metadata_message_count']
         == checks['split']['rosbags_messages']
     )
     return 0 if ok else 1

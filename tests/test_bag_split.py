@@ -306,7 +306,7 @@ def small_fs(tmp_path):
     try:
         yield point
     finally:
-        subprocess.run(['umount', str(point)], check=False)
+        subprocess.run(['umount', '-l', str(point)], check=False)
 
 
 def test_disk_full_on_a_real_small_file_system(small_fs):
@@ -320,3 +320,43 @@ def test_disk_full_on_a_real_small_file_system(small_fs):
         times = [m.log_time_ns for m in r.read_raw()]
         assert r.verify() == len(times)
     _check_whole_chunks(times, t, written, bag_dir)
+
+
+def _same(a, b):
+    import math
+
+    assert a.keys() == b.keys()
+    for name, d in a.items():
+        for key, value in d.items():
+            other = b[name][key]
+            if isinstance(value, float) and math.isnan(value):
+                assert math.isnan(other), (name, key)
+            else:
+                assert value == other, (name, key, value, other)
+
+
+def test_replay_of_a_split_bag_equals_the_replay_unsplit(tmp_path):
+    """The same roll, in one file and split in 4 (and the replay's own output split): the
+    same statistics, bit for bit, and the same messages out."""
+    from gyro_nodes.core import RollProcess
+    from gyro_nodes.replay import replay_bag, write_roll_bag
+    from msgs_util import BagReader
+
+    whole = tmp_path / 'whole'
+    write_roll_bag(whole, RollProcess.from_params(form='angle'), 20.0, 400.0, 7)
+    split = tmp_path / 'split'
+    with BagReader(whole) as r, BagWriter(split, max_duration_ns=100 * NS) as w:
+        for t in r.topics():
+            w.add_topic(t.name, t.type, t.qos_profiles)
+        for m in r.read_raw():
+            w.write(m.topic, m.data, m.log_time_ns)
+    assert len(read_metadata_yaml(split)['files']) == 4  # 4 x 100 s
+    one = replay_bag(whole, tmp_path / 'out_whole')
+    two = replay_bag(split, tmp_path / 'out_split', split={'max_duration_ns': 60 * NS})
+    _same(one.summaries, two.summaries)
+    assert one.written == two.written
+    assert len(_check_files_alone(tmp_path / 'out_split')['files']) >= 7
+    with BagReader(tmp_path / 'out_whole') as a, BagReader(tmp_path / 'out_split') as b:
+        assert [(m.topic, m.log_time_ns, m.data) for m in a.read_raw()] == [
+            (m.topic, m.log_time_ns, m.data) for m in b.read_raw()
+        ]

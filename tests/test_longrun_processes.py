@@ -78,13 +78,28 @@ def test_demo_out_stops_cleanly_at_random_moments(tmp_path):
         out = tmp_path / f'demo_{k}'
         log = open(tmp_path / f'demo_{k}.log', 'w')
         proc = subprocess.Popen(
-            [sys.executable, '-m', 'gyro_nodes.cli', 'demo', '--duration', '120', '--rate',
-             '10', '--out', str(out), '--bag-max-duration', '20'],
-            env=process_env(), cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+            [
+                sys.executable,
+                '-m',
+                'gyro_nodes.cli',
+                'demo',
+                '--duration',
+                '120',
+                '--rate',
+                '10',
+                '--out',
+                str(out),
+                '--bag-max-duration',
+                '20',
+            ],
+            env=process_env(),
+            cwd=REPO,
+            stdout=log,
+            stderr=subprocess.STDOUT,
         )
         try:
             # a random moment of the recording: from the bag's creation to about its end
-            assert _wait(lambda: _bag_ready(out, 0), 60, proc), (tmp_path / f'demo_{k}.log')
+            assert _wait(lambda: _bag_ready(out, 0), 60, proc), tmp_path / f'demo_{k}.log'
             delay = float(rng.uniform(0.0, 3.0))
             time.sleep(delay)
             proc.send_signal(sig)
@@ -109,11 +124,20 @@ def _ros_args(ns):
 
 def _suite_processes(tmp_path, ns):
     gen = start_process(
-        tmp_path, 'roll_generator', 'gyro_nodes.nodes.roll_generator', *_ros_args(ns),
-        '-p', 'rate_hz:=50.0', '-p', 'seed:=5',
+        tmp_path,
+        'roll_generator',
+        'gyro_nodes.nodes.roll_generator',
+        *_ros_args(ns),
+        '-p',
+        'rate_hz:=50.0',
+        '-p',
+        'seed:=5',
     )
     inst = start_process(
-        tmp_path, 'gyrostabilizer', 'gyro_nodes.nodes.instrument', 'gyrostabilizer',
+        tmp_path,
+        'gyrostabilizer',
+        'gyro_nodes.nodes.instrument',
+        'gyrostabilizer',
         *_ros_args(ns),
     )
     return [gen, inst]
@@ -121,10 +145,21 @@ def _suite_processes(tmp_path, ns):
 
 def _estimator(tmp_path, name, ns, bag_path, *extra):
     return start_process(
-        tmp_path, name, 'gyro_nodes.nodes.error_estimator', *_ros_args(ns),
-        '-p', 'inputs:=[gyrostabilizer/output]', '-p', f'bag_path:={bag_path}',
-        '-p', 'bag_chunk_s:=0.2', '-p', 'bag_extra_topics:=[roll/imu]',
-        '-p', 'publish_hz:=5.0', *extra,
+        tmp_path,
+        name,
+        'gyro_nodes.nodes.error_estimator',
+        *_ros_args(ns),
+        '-p',
+        'inputs:=[gyrostabilizer/output]',
+        '-p',
+        f'bag_path:={bag_path}',
+        '-p',
+        'bag_chunk_s:=0.2',
+        '-p',
+        'bag_extra_topics:=[roll/imu]',
+        '-p',
+        'publish_hz:=5.0',
+        *extra,
     )
 
 
