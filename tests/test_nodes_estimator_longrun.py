@@ -69,13 +69,13 @@ def test_split_and_retention_parameters_are_checked(ros_context, tmp_path, param
 def _rig(ros_context, ros_executor, spin_until, ns, est_params, twin=False):
     """An instrument, a recording estimator (and a twin that does not record), a tap."""
     from rclpy.node import Node
+    from sensor_msgs.msg import Imu
     from std_msgs.msg import String
 
     from gyro_nodes.core import RollProcess
     from gyro_nodes.nodes._common import QOS_DATA, QOS_LATCHED, roll_info_json
     from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
     from gyro_nodes.nodes.instrument import InstrumentNode
-    from sensor_msgs.msg import Imu
 
     inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=ns)
     est = ErrorEstimatorNode(
