@@ -261,3 +261,41 @@ def test_clock_steps_keep_log_times_monotonic_per_file_and_the_statistics(
             for m in r.read_raw():
                 assert m.log_time_ns >= last.get(m.topic, 0), m.topic
                 last[m.topic] = m.log_time_ns
+
+
+def test_bag_player_plays_a_split_bag_as_one(
+    ros_context, ros_executor, spin_until, unique_topic, tmp_path
+):
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu
+
+    from gyro_nodes.nodes.bag_player import BagPlayerNode
+    from msgs_util import BagWriter, read_metadata_yaml, roll_to_imu
+
+    bag = tmp_path / 'bag'
+    with BagWriter(bag, fsync=False, max_duration_ns=NS) as w:
+        w.add_topic('/roll/imu', 'sensor_msgs/msg/Imu', [{'depth': 1000}])
+        for i in range(100):  # 5 s at 20 Hz: 5 files
+            t = T0 + i * STEP
+            w.write('/roll/imu', roll_to_imu(t, 0.0, float(i), 'b'), t)
+    assert len(read_metadata_yaml(bag)['files']) == 5
+    player = BagPlayerNode(
+        context=ros_context,
+        autostart=False,
+        parameter_overrides=[
+            _param('bag_path', str(bag)),
+            _param('rate', 20.0),
+            _param('remap', [f'/roll/imu:=/{unique_topic}/roll/imu']),
+        ],
+    )
+    tap = Node('tap', context=ros_context)
+    got = []
+    tap.create_subscription(Imu, f'/{unique_topic}/roll/imu', got.append, 1000)
+    for n in (player, tap):
+        ros_executor.add_node(n)
+    assert spin_until(
+        ros_executor, lambda: tap.count_publishers(f'/{unique_topic}/roll/imu') == 1, TIMEOUT
+    )
+    player.start()
+    assert spin_until(ros_executor, lambda: player.finished and len(got) == 100, TIMEOUT)
+    assert [m.angular_velocity.x for m in got] == [float(i) for i in range(100)]
