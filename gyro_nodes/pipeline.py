@@ -38,6 +38,7 @@ from .core.roll import RollProcess
 from .core.simulate import SampledSimulation
 from .core.stats import REASONS, ChannelStatistics, SampleGate, batch_length
 from .core.theory import harmonic_response, stationary_stats
+from .identified import PREDICTED_FIELDS, add_predicted, predicted_level
 
 __all__ = ['RollInfo', 'roll_info_json', 'parse_roll_info', 'spectrum_node_params',
            'SPECTRUM_NODE_PARAMS', 'InstrumentPipeline',
@@ -55,7 +56,7 @@ REJECT_KEYS = ('nonfinite', 'out_of_order', 'duplicate', 'gap', 'malformed')
 #: Order of ``data`` in the ``estimator/<instrument>/<channel>`` Float64MultiArray.
 STAT_FIELDS = ('samples', 'rejected', 'mean', 'std', 'variance', 'ci95_variance_low',
                'ci95_variance_high', 'window_std', 'theory_mean', 'theory_std',
-               'theory_variance', 'std_ratio', 'level')
+               'theory_variance', 'std_ratio', 'level') + PREDICTED_FIELDS
 
 
 def is_given(value):
@@ -682,6 +683,8 @@ class EstimatorInput:
         self.resets = 0
         self.gate = None
         self._make_gate()
+        self.predicted = None             # channel -> predict() row, from roll/identified
+        self.limits_on_predicted = False
 
     # -- configuration ------------------------------------------------------------------
     def _make_gate(self):
@@ -903,7 +906,10 @@ class EstimatorInput:
                 'model': self.model or '', 'instrument': self.instrument_node,
                 'roll': '' if self.roll_info is None else self.roll_info.roll.form,
             }
+            th = add_predicted(d, (self.predicted or {}).get(ch),
+                               self.roll_info is not None) or th
             level, message = _level(d, th, self.theory_error)
+            level, message = predicted_level(d, level, message, self.limits_on_predicted)
             d['level'], d['message'] = level, message
             out[name] = d
         return out

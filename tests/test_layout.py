@@ -32,6 +32,7 @@ EXECUTABLES = {
     'gyrocompass': ('gyro_nodes.nodes.instrument', 'main_gyrocompass'),
     'error_estimator': ('gyro_nodes.nodes.error_estimator', 'main'),
     'bag_player': ('gyro_nodes.nodes.bag_player', 'main'),
+    'roll_identifier': ('gyro_nodes.nodes.roll_identifier', 'main'),
 }
 
 EXEC_DEPENDS = {

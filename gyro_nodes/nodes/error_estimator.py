@@ -16,7 +16,10 @@ and publishes, at ``publish_hz`` on the node clock:
     ``ci95_variance_low``, ``ci95_variance_high``, ``n_eff``, ``batches``, ``batch_s``,
     ``window_samples``, ``window_mean``, ``window_std``, ``window_ci95_variance_low``,
     ``window_ci95_variance_high``, ``theory_mean``, ``theory_variance``, ``theory_std``,
-    ``std_ratio`` (std / theory_std), ``warn_std``, ``error_std``, ``model``, ``roll``;
+    ``std_ratio`` (std / theory_std), ``warn_std``, ``error_std``, ``model``, ``roll``,
+    ``theory_source`` (``declared``, ``identified`` or ``''``), ``predicted_mean``,
+    ``predicted_variance``, ``predicted_std``, ``predicted_std_ci95_low``,
+    ``predicted_std_ci95_high`` (the roll of ``identified_topic``, :mod:`._identified`);
     ``nan`` where undefined. Level: ERROR if the window std exceeds ``error_std``, WARN if
     it exceeds ``warn_std``, STALE before the first sample, else OK.
 ``estimator/<instrument>/<channel>`` (std_msgs/Float64MultiArray)
@@ -165,6 +168,18 @@ SPECS = [
         [],
         "more topics to record: 'TOPIC' (type and QoS of its publisher) or 'TOPIC:pkg/msg/Type'",
         read_only=True,
+    ),
+    Spec(
+        'identified_topic',
+        'roll/identified',
+        'the identified roll (roll_identifier): the theory of instruments whose roll is not '
+        "declared, a prediction beside it where it is; '': not followed",
+        read_only=True,
+    ),
+    Spec(
+        'limits_on_predicted',
+        False,
+        'judge warn_std/error_std on the predicted std too (a forecast for this sea)',
     ),
     Spec(
         'bag_fsync',
@@ -529,6 +544,11 @@ class ErrorEstimatorNode(Node):
             self._on_parameter_event,
             qos_profile_parameter_events,
         )
+        self._identified = None
+        if values['identified_topic']:
+            from ._identified import IdentifiedFollower
+
+            self._identified = IdentifiedFollower(self, values['identified_topic'])
         self._poll_timer = self.create_timer(0.2, self._poll, clock=self._steady_clock())
         self._timer = None
         self._restart_timer()
@@ -589,6 +609,8 @@ class ErrorEstimatorNode(Node):
         for topic in inputs:
             if topic not in self._inputs:
                 self._inputs[topic] = _Input(self, topic)
+        for inp in self._inputs.values():
+            inp.pipe.limits_on_predicted = bool(values['limits_on_predicted'])
 
     def _on_set(self, params):
         try:
@@ -618,6 +640,8 @@ class ErrorEstimatorNode(Node):
             inp.poll()
         for extra in self._extras:
             extra.poll()
+        if self._identified is not None:
+            self._identified.poll()
 
     def _follow_roll(self, topic):
         if topic in self._rolls:
@@ -713,8 +737,10 @@ class ErrorEstimatorNode(Node):
             self._bag.close()
 
     def destroy_node(self):
-        """Finish the bag, then destroy the node."""
+        """Finish the bag, stop the prediction worker, then destroy the node."""
         self.close_bag()
+        if getattr(self, '_identified', None) is not None:
+            self._identified.shutdown()
         return super().destroy_node()
 
 

@@ -1,0 +1,98 @@
+"""The error estimator's use of ``roll/identified``: predictions in a worker process.
+
+:class:`IdentifiedFollower` subscribes to the identified roll (the estimator's parameter
+``identified_topic``, ``roll/identified`` by default, remappable) and, whenever it changes
+or an instrument's model or parameters change, predicts every known instrument's channels
+under it (:func:`gyro_nodes.core.roll_window.predict_job`) in a worker process: a
+prediction costs a few Lyapunov solutions per log-parameter (seconds for the compass),
+which the executor must not wait for. The rows land in each input's
+``pipe.predicted``; :func:`gyro_nodes.identified.add_predicted` puts them into the
+summaries.
+"""
+
+from std_msgs.msg import String
+
+from gyro_nodes.core.roll_window import predict_job
+from gyro_nodes.identified import parse_identified
+from gyro_nodes.pipeline import is_given
+
+from ._common import QOS_LATCHED
+from ._worker import ProcessWorker
+
+__all__ = ['IdentifiedFollower']
+
+
+class IdentifiedFollower:
+    """``roll/identified`` -> each input's predicted statistics.
+
+    Parameters
+    ----------
+    node : ErrorEstimatorNode
+    topic : str
+        The topic of the identified roll.
+    """
+
+    def __init__(self, node, topic):
+        self.node = node
+        self.current = None  # IdentifiedRoll
+        self.received = 0
+        self.rejected = 0
+        self.predictions = 0
+        self._done_keys = {}  # label -> key of the prediction it holds
+        self._inflight = None
+        self._worker = ProcessWorker(node, self._on_done)
+        self.sub = node.create_subscription(String, topic, self._on_msg, QOS_LATCHED)
+
+    def _on_msg(self, msg):
+        self.received += 1
+        try:
+            ident = parse_identified(msg.data)
+        except (ValueError, KeyError, TypeError) as e:
+            self.rejected += 1
+            self.node.get_logger().error(f'bad {self.sub.topic_name} ignored: {e}')
+            return
+        self.current = ident
+        self.poll()
+
+    def _key(self, inp):
+        pipe = inp.pipe
+        if pipe.model is None or pipe.values is None:
+            return None
+        given = tuple(sorted((k, v) for k, v in pipe.values.items() if is_given(v)))
+        return (self.current.key, pipe.model, given, id(pipe))
+
+    def poll(self):
+        """Start a prediction for the inputs whose model, parameters or roll changed."""
+        if self.current is None or self._worker.busy:
+            return
+        jobs, keys = {}, {}
+        for inp in self.node.inputs.values():
+            key = self._key(inp)
+            if key is not None and self._done_keys.get(inp.label) != key:
+                jobs[inp.label] = (key[1], dict(key[2]))
+                keys[inp.label] = key
+        if jobs:
+            self._inflight = keys
+            self._worker.submit(predict_job, self.current.identification, jobs)
+
+    def _on_done(self, result, error, wall_s):
+        keys, self._inflight = self._inflight, None
+        if error is not None:
+            self.node.get_logger().error(f'prediction failed: {type(error).__name__}: {error}')
+            return
+        self.predictions += 1
+        inputs = {inp.label: inp for inp in self.node.inputs.values()}
+        for label, out in result.items():
+            inp = inputs.get(label)
+            if inp is None or self._key(inp) != keys[label]:
+                continue  # changed meanwhile: the next poll redoes it
+            self._done_keys[label] = keys[label]
+            if out['ok']:
+                inp.pipe.predicted = out['channels']
+            else:
+                inp.pipe.predicted = None
+                self.node.get_logger().warning(f'{label}: no prediction: {out["reason"]}')
+        self.poll()
+
+    def shutdown(self):
+        self._worker.shutdown()

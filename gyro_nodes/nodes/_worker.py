@@ -1,0 +1,152 @@
+"""One long job at a time in a worker process, its result handed back to the executor thread.
+
+A fit or a prediction holds the GIL (scipy's optimizer, Python loops): in a thread it would
+delay every callback of the process, so it runs in a :class:`ProcessPoolExecutor` of one
+process started by ``'spawn'`` (an rclpy process is never forked: its middleware threads
+and locks do not survive a fork). The pool's completion thread only appends the finished
+future to a list and triggers a guard condition; the node's callback runs on the executor
+thread, so node state is touched only there.
+
+The spawned process would re-import the parent's ``__main__`` (multiprocessing's
+"preparation"), which is a launcher or a script that starts nodes: the worker is started
+with a bare ``__main__`` in its place (:func:`_bare_main`), so it imports only the science
+core it runs.
+"""
+
+import concurrent.futures
+import contextlib
+import multiprocessing
+import sys
+import time
+import types
+
+__all__ = ['ProcessWorker']
+
+
+def _ready():
+    """Warm-up job: the worker imports the science core before the first real job."""
+    import gyro_nodes.core.identify  # noqa: F401
+    import gyro_nodes.core.roll_window  # noqa: F401
+
+    return True
+
+
+@contextlib.contextmanager
+def _bare_main():
+    """``sys.modules['__main__']`` replaced, while a worker starts, by a module with no
+    file or spec, which multiprocessing does not import in the child."""
+    main = sys.modules.get('__main__')
+    sys.modules['__main__'] = types.ModuleType('__main__')
+    try:
+        yield
+    finally:
+        if main is not None:
+            sys.modules['__main__'] = main
+
+
+class ProcessWorker:
+    """One job at a time in a spawned process; ``on_done(result, error, wall_s)`` on the
+    executor thread.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    on_done : callable
+        Called on the executor thread with the job's return value (or None), the exception
+        it raised (or None) and the wall time from submission to hand-back.
+    """
+
+    def __init__(self, node, on_done):
+        self.node = node
+        self.on_done = on_done
+        self._done = []
+        self._future = None
+        self._submitted = None
+        self._pool = None
+        self._guard = node.create_guard_condition(self._hand_back)
+        self.jobs = 0
+        self.failures = 0
+
+    def _make_pool(self):
+        self._pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=1, mp_context=multiprocessing.get_context('spawn')
+        )
+        with _bare_main():  # the process starts in this submit
+            self._pool.submit(_ready)
+
+    def start(self):
+        """Start the worker process now (it imports the core in the background)."""
+        if self._pool is None:
+            self._make_pool()
+
+    @property
+    def busy(self):
+        return self._future is not None
+
+    @property
+    def running_since(self):
+        """``time.monotonic()`` of the submission of the job in flight (None: idle)."""
+        return self._submitted if self.busy else None
+
+    def submit(self, fn, *args):
+        """Run ``fn(*args)`` in the worker; returns False (and does nothing) while busy."""
+        if self.busy:
+            return False
+        if self._pool is None:
+            self._make_pool()
+        self._submitted = time.monotonic()
+        try:
+            fut = self._pool.submit(fn, *args)
+        except concurrent.futures.BrokenExecutor:
+            self._pool = None
+            self._make_pool()
+            fut = self._pool.submit(fn, *args)
+        self._future = fut
+        self.jobs += 1
+        fut.add_done_callback(self._finished)
+        return True
+
+    def _finished(self, fut):  # the pool's thread: no node state here
+        self._done.append(fut)
+        try:
+            self._guard.trigger()
+        except Exception:  # noqa: BLE001 - the node is being destroyed
+            pass
+
+    def _hand_back(self):
+        while self._done:
+            fut = self._done.pop(0)
+            if fut is not self._future:
+                continue
+            self._future = None
+            wall = time.monotonic() - self._submitted
+            try:
+                result, error = fut.result(), None
+            except concurrent.futures.CancelledError as e:
+                result, error = None, e
+            except Exception as e:  # noqa: BLE001 - the job's own error, or a dead worker
+                result, error = None, e
+                self.failures += 1
+                if isinstance(e, concurrent.futures.BrokenExecutor):
+                    self._pool = None
+            self.on_done(result, error, wall)
+
+    def shutdown(self):
+        """Stop the worker process now, a job in flight included."""
+        pool, self._pool = self._pool, None
+        self._future = None
+        if pool is None:
+            return
+        # a fit can take minutes: end the process rather than wait for it (Python 3.14's
+        # terminate_workers; before it, the pool's own table of processes)
+        procs = list(getattr(pool, '_processes', {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=5.0)
+        try:
+            self.node.destroy_guard_condition(self._guard)
+        except Exception:  # noqa: BLE001
+            pass
