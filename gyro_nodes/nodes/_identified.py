@@ -41,6 +41,7 @@ class IdentifiedFollower:
         self._done_keys = {}  # label -> key of the prediction it holds
         self._inflight = None
         self._worker = ProcessWorker(node, self._on_done)
+        self._worker.start()  # now: a process start forks this one, which costs a pause
         self.sub = node.create_subscription(String, topic, self._on_msg, QOS_LATCHED)
 
     def _on_msg(self, msg):

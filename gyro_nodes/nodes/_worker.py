@@ -4,23 +4,33 @@ A fit or a prediction holds the GIL (scipy's optimizer, Python loops): in a thre
 delay every callback of the process, so it runs in a :class:`ProcessPoolExecutor` of one
 process started by ``'spawn'`` (an rclpy process is never forked: its middleware threads
 and locks do not survive a fork). The pool's completion thread only appends the finished
-future to a list and triggers a guard condition; the node's callback runs on the executor
-thread, so node state is touched only there.
+future to a list; a steady timer of the node (every ``HAND_BACK_S``) takes it from there
+on the executor thread, so node state is touched only there (rclpy's EventsExecutor, the
+executables' executor, has no guard conditions).
 
 The spawned process would re-import the parent's ``__main__`` (multiprocessing's
 "preparation"), which is a launcher or a script that starts nodes: the worker is started
 with a bare ``__main__`` in its place (:func:`_bare_main`), so it imports only the science
-core it runs.
+core it runs; its BLAS uses one thread and it runs at ``nice`` 10, so that a fit takes one
+core at a lower priority than the nodes.
 """
 
 import concurrent.futures
 import contextlib
 import multiprocessing
+import os
 import sys
 import time
 import types
 
-__all__ = ['ProcessWorker']
+#: BLAS and OpenMP pools of one thread in the worker: a fit is one job, and a pool of a
+#: thread per core would take the cores of the nodes (the environment is read at import).
+_ONE_THREAD = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
+
+__all__ = ['ProcessWorker', 'HAND_BACK_S']
+
+#: Period of the timer that hands a finished job back to the executor thread (s, steady).
+HAND_BACK_S = 0.05
 
 
 def _ready():
@@ -37,11 +47,26 @@ def _bare_main():
     file or spec, which multiprocessing does not import in the child."""
     main = sys.modules.get('__main__')
     sys.modules['__main__'] = types.ModuleType('__main__')
+    saved = {k: os.environ.get(k) for k in _ONE_THREAD}
+    os.environ.update(dict.fromkeys(_ONE_THREAD, '1'))
     try:
         yield
     finally:
         if main is not None:
             sys.modules['__main__'] = main
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _background():
+    """Initializer of the worker: below the nodes' priority (a fit is background work)."""
+    try:
+        os.nice(10)
+    except OSError:
+        pass
 
 
 class ProcessWorker:
@@ -63,16 +88,24 @@ class ProcessWorker:
         self._future = None
         self._submitted = None
         self._pool = None
-        self._guard = node.create_guard_condition(self._hand_back)
+        self.warm = None  # the future of the warm-up job (done: the worker is up)
+        # a timer, not a guard condition: rclpy's EventsExecutor (the executables') has none
+        from rclpy.clock import Clock, ClockType
+
+        self._timer = node.create_timer(
+            HAND_BACK_S, self._hand_back, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.jobs = 0
         self.failures = 0
 
     def _make_pool(self):
         self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=1, mp_context=multiprocessing.get_context('spawn')
+            max_workers=1,
+            mp_context=multiprocessing.get_context('spawn'),
+            initializer=_background,
         )
         with _bare_main():  # the process starts in this submit
-            self._pool.submit(_ready)
+            self.warm = self._pool.submit(_ready)
 
     def start(self):
         """Start the worker process now (it imports the core in the background)."""
@@ -108,10 +141,6 @@ class ProcessWorker:
 
     def _finished(self, fut):  # the pool's thread: no node state here
         self._done.append(fut)
-        try:
-            self._guard.trigger()
-        except Exception:  # noqa: BLE001 - the node is being destroyed
-            pass
 
     def _hand_back(self):
         while self._done:
@@ -146,7 +175,3 @@ class ProcessWorker:
                 p.terminate()
         for p in procs:
             p.join(timeout=5.0)
-        try:
-            self.node.destroy_guard_condition(self._guard)
-        except Exception:  # noqa: BLE001
-            pass
