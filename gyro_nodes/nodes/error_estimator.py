@@ -21,7 +21,9 @@ and publishes, at ``publish_hz`` on the node clock:
     ``predicted_variance``, ``predicted_std``, ``predicted_std_ci95_low``,
     ``predicted_std_ci95_high`` (the roll of ``identified_topic``, :mod:`._identified`);
     ``nan`` where undefined. Level: ERROR if the window std exceeds ``error_std``, WARN if
-    it exceeds ``warn_std``, STALE before the first sample, else OK.
+    it exceeds ``warn_std``, STALE before the first sample, else OK; with
+    ``limits_on_predicted``, the predicted std is judged against the limits too (a
+    ``forecast:`` in the message).
 ``estimator/<instrument>/<channel>`` (std_msgs/Float64MultiArray)
     The same statistics for plotting, ``data`` in the order of :data:`STAT_FIELDS`
     (``layout.dim[0].label`` lists them, comma-separated).
