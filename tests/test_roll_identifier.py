@@ -333,3 +333,65 @@ def test_parameters_are_refused_with_the_reason(ros_context):
 
     with pytest.raises(ParameterError, match="axis = 'w': must be 'x', 'y' or 'z'"):
         RollIdentifierNode(context=ros_context, parameter_overrides=[_param('axis', 'w')])
+
+
+def test_axis_parameter_of_the_identifier_and_the_instruments(
+    ros_context, ros_executor, spin_until, unique_topic
+):
+    """A roll about y read with ``axis: y`` gives what the same roll about x gives with
+    ``axis: x``: the instrument's outputs (to rounding: one Euler angle through another
+    formula) and the identifier's window."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu, JointState
+
+    from gyro_nodes.nodes._common import QOS_DATA
+    from gyro_nodes.nodes.instrument import InstrumentNode
+    from gyro_nodes.nodes.roll_identifier import RollIdentifierNode
+    from msgs_util.convert import roll_to_imu
+
+    t_ns, x = _samples()
+    out = {}
+    idents = {}
+    tap = Node('tap', context=ros_context, namespace=f'/{unique_topic}')
+    ros_executor.add_node(tap)
+    pubs = {}
+    for axis in ('x', 'y'):
+        ns = f'/{unique_topic}/{axis}'
+        inst = InstrumentNode(
+            'gyrostabilizer',
+            context=ros_context,
+            namespace=ns,
+            parameter_overrides=[_param('axis', axis)],
+        )
+        idents[axis] = RollIdentifierNode(
+            context=ros_context, namespace=ns, parameter_overrides=[_param('axis', axis)]
+        )
+        ros_executor.add_node(inst)
+        ros_executor.add_node(idents[axis])
+        out[axis] = []
+        tap.create_subscription(
+            JointState,
+            f'{ns}/gyrostabilizer/output',
+            lambda m, a=axis: out[a].append(list(m.position)),
+            QOS_DATA,
+        )
+        pubs[axis] = tap.create_publisher(Imu, f'{ns}/roll/imu', QOS_DATA)
+    assert spin_until(
+        ros_executor, lambda: all(p.get_subscription_count() >= 2 for p in pubs.values()), 30.0
+    )
+    n = 200
+    for i in range(n):
+        for axis in ('x', 'y'):
+            pubs[axis].publish(
+                roll_to_imu(int(t_ns[i]), float(x[i, 0]), float(x[i, 1]), 'b', axis=axis)
+            )
+    assert spin_until(ros_executor, lambda: all(len(v) == n for v in out.values()), 60.0)
+    np.testing.assert_allclose(np.array(out['y']), np.array(out['x']), rtol=1e-9, atol=1e-15)
+    assert spin_until(
+        ros_executor, lambda: all(i.window.counts['accepted'] == n for i in idents.values()), 30.0
+    )
+    np.testing.assert_allclose(idents['y'].window.snapshot()[2], x[:n, 0], rtol=1e-12, atol=1e-15)
+    with pytest.raises(Exception, match="axis = 'q': must be 'x', 'y' or 'z'"):
+        InstrumentNode(
+            'gyrostabilizer', context=ros_context, parameter_overrides=[_param('axis', 'q')]
+        )

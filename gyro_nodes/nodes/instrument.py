@@ -46,9 +46,10 @@ from gyro_nodes.pipeline import InstrumentPipeline
 from msgs_util.cdr import IMU_ANGULAR_VELOCITY_X as _RATE
 from msgs_util.cdr import IMU_ORIENTATION_COV0 as _OCOV0
 from msgs_util.cdr import ImuCodec, JointStateCodec, decode_imu
+from msgs_util.convert import euler_angle
 
 from ._common import QOS_DATA, QOS_LATCHED, ROLL_IMU, ROLL_PARAMS, parse_roll_info, run
-from ._params import ParameterTable, core_spec, float_spec
+from ._params import ParameterTable, Spec, core_spec, float_spec
 
 __all__ = [
     'InstrumentNode',
@@ -77,6 +78,13 @@ _NODE_SPECS = [
         'skipped and the instrument restarts (s)',
         0.0,
         low_open=True,
+    ),
+    Spec(
+        'axis',
+        'x',
+        "body axis of the roll in the Imu: 'x', 'y' or 'z' (the angle is the Z-Y-X Euler "
+        'angle about it, the rate angular_velocity on it, as replay --axis)',
+        read_only=True,
     ),
 ]
 
@@ -147,6 +155,8 @@ class InstrumentNode(Node):
         self.roll_info = None
         values, inst = self._build(self._table.values)
         self._pipe = InstrumentPipeline(inst, values['max_gap_s'], log=self._log)
+        self._axis = values['axis']
+        self._axis_index = 'xyz'.index(self._axis)
         self.instrument = inst
         self._sub_params = self.create_subscription(
             String, ROLL_PARAMS, self._on_roll_params, QOS_LATCHED
@@ -198,6 +208,8 @@ class InstrumentNode(Node):
         current roll when it is known and the instrument is defined there.
         """
         self._table.check(values)
+        if values['axis'] not in ('x', 'y', 'z'):
+            raise ParameterError('axis', values['axis'], "must be 'x', 'y' or 'z'")
         inst = make_instrument(self.model, ParameterTable.given(values, self._model_names))
         info = self.roll_info
         InstrumentPipeline.validate(
@@ -247,9 +259,11 @@ class InstrumentNode(Node):
             return
         if d[_OCOV0] == -1.0:  # REP-145: no orientation, the rate form
             angle = None
-        else:
+        elif self._axis_index == 0:
             angle = _angle_about_x(d[0], d[1], d[2], d[3])
-        self._pipe.process_sample(t_ns, angle, d[_RATE], self._emit, frame)
+        else:
+            angle = float(euler_angle((d[0], d[1], d[2], d[3]), self._axis))
+        self._pipe.process_sample(t_ns, angle, d[_RATE + self._axis_index], self._emit, frame)
 
     def _emit(self, t_ns, frame, y):
         self._out.publish(self._js.encode(t_ns, frame, y))
