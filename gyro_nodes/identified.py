@@ -183,7 +183,7 @@ def _num(x):
     return _NAN if x is None else float(x)
 
 
-def add_predicted(d, predicted, declared):
+def add_predicted(d, predicted, roll_info):
     """Add the prediction's keys to a channel summary ``d`` (in place).
 
     Parameters
@@ -192,8 +192,10 @@ def add_predicted(d, predicted, declared):
         A summary of :meth:`gyro_nodes.pipeline.EstimatorInput.summaries`, before its level.
     predicted : dict or None
         The channel's row of :func:`~gyro_nodes.core.identify.predict`.
-    declared : bool
-        Whether the instrument's roll is declared (``roll/params``).
+    roll_info : RollInfo or None
+        The instrument's ``roll/params`` record (None: its roll is not declared). A record
+        whose ``source`` is ``identified`` (the offline replay's identified roll) makes the
+        theory ``identified``, though it comes through ``roll/params``.
 
     Returns
     -------
@@ -214,9 +216,10 @@ def add_predicted(d, predicted, declared):
     d['predicted_std'] = _num(p.get('std'))
     d['predicted_std_ci95_low'] = _num(p.get('std_ci95_low'))
     d['predicted_std_ci95_high'] = _num(p.get('std_ci95_high'))
-    if declared:
-        d['theory_source'] = 'declared'
-        d['theory_identified'] = 0.0
+    if roll_info is not None:
+        identified = (getattr(roll_info, 'record', None) or {}).get('source') == 'identified'
+        d['theory_source'] = 'identified' if identified else 'declared'
+        d['theory_identified'] = 1.0 if identified else 0.0
         return None
     if predicted is None:
         d['theory_source'] = ''

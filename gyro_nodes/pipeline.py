@@ -906,8 +906,7 @@ class EstimatorInput:
                 'model': self.model or '', 'instrument': self.instrument_node,
                 'roll': '' if self.roll_info is None else self.roll_info.roll.form,
             }
-            th = add_predicted(d, (self.predicted or {}).get(ch),
-                               self.roll_info is not None) or th
+            th = add_predicted(d, (self.predicted or {}).get(ch), self.roll_info) or th
             level, message = _level(d, th, self.theory_error)
             level, message = predicted_level(d, level, message, self.limits_on_predicted)
             d['level'], d['message'] = level, message

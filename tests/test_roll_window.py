@@ -2,6 +2,7 @@
 
 import json
 import math
+import types
 
 import numpy as np
 import pytest
@@ -92,7 +93,7 @@ def test_predicted_fields_and_forecast_levels():
     row = {'mean': 0.0, 'variance': 9e-6, 'std': 3e-3, 'std_ci95_low': 2.5e-3,
            'std_ci95_high': 3.5e-3}
     d = _summary()
-    th = add_predicted(d, row, declared=False)
+    th = add_predicted(d, row, None)
     assert d['theory_source'] == 'identified' and d['theory_std'] == 3e-3
     assert d['std_ratio'] == pytest.approx(2.0 / 3.0) and th['std'] == 3e-3
     assert predicted_level(d, 1, 'std', False) == (1, 'std')
@@ -102,9 +103,13 @@ def test_predicted_fields_and_forecast_levels():
     level, msg = predicted_level(d, 3, 'no samples yet', True)
     assert level == 2 and msg.startswith('no samples yet; forecast')
     d2 = _summary(theory_std=1e-3)
-    assert add_predicted(d2, row, declared=True) is None
+    declared = types.SimpleNamespace(record={'form': 'angle'})
+    assert add_predicted(d2, row, declared) is None
     assert d2['theory_source'] == 'declared' and d2['theory_std'] == 1e-3
     assert d2['predicted_std'] == 3e-3
     d3 = _summary()
-    add_predicted(d3, None, declared=False)
+    add_predicted(d3, None, None)
     assert d3['theory_source'] == '' and math.isnan(d3['predicted_std'])
+    d4 = _summary(theory_std=1e-3)
+    add_predicted(d4, None, types.SimpleNamespace(record={'source': 'identified'}))
+    assert d4['theory_source'] == 'identified' and d4['theory_identified'] == 1.0
