@@ -62,11 +62,23 @@ def _bare_main():
 
 
 def _background():
-    """Initializer of the worker: below the nodes' priority (a fit is background work)."""
+    """Initializer of the worker: below the nodes' priority (a fit is background work),
+    and gone once its node's process is (killed without a chance to end it: the worker
+    would otherwise wait on its queue for ever)."""
+    import threading
+
     try:
         os.nice(10)
     except OSError:
         pass
+    parent = os.getppid()
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 class ProcessWorker:
