@@ -45,6 +45,7 @@ from .core.stats import (
     lag1_limit,
 )
 from .core.theory import harmonic_response, stationary_stats
+from .identified import PREDICTED_FIELDS, add_predicted, predicted_level
 from .validate import RollRecordError, check_positions, check_roll_record, topic_tokens
 
 __all__ = ['RollInfo', 'roll_info_json', 'parse_roll_info', 'spectrum_node_params',
@@ -65,7 +66,7 @@ REJECT_KEYS = ('nonfinite', 'out_of_order', 'duplicate', 'gap', 'malformed')
 STAT_FIELDS = ('samples', 'rejected', 'mean', 'std', 'variance', 'ci95_variance_low',
                'ci95_variance_high', 'window_std', 'theory_mean', 'theory_std',
                'theory_variance', 'std_ratio', 'level', 'batch_lag1', 'batch_auto',
-               'window_rejected_share', 'good_age_s')
+               'window_rejected_share', 'good_age_s') + PREDICTED_FIELDS
 #: Smallest ``batch_factor`` (batches this many correlation times long) whose 95 % variance
 #: interval covers within 1 % of nominal (benchmarks/ci_gauss_markov.py, README).
 BATCH_FACTOR_MIN = 5.0
@@ -794,6 +795,8 @@ class EstimatorInput:
         self.resets = 0
         self.gate = None
         self._make_gate()
+        self.predicted = None             # channel -> predict() row, from roll/identified
+        self.limits_on_predicted = False
 
     # -- configuration ------------------------------------------------------------------
     def _make_gate(self):
@@ -1126,7 +1129,9 @@ class EstimatorInput:
                 'last_rejection': self.last_rejection,
                 'topic_token': self.tokens.get(ch, '') if self.tokens else '',
             }
+            th = add_predicted(d, (self.predicted or {}).get(ch), self.roll_info) or th
             level, message = _level(d, th, self.theory_error)
+            level, message = predicted_level(d, level, message, self.limits_on_predicted)
             d['level'], d['message'] = level, message
             out[name] = d
         return out

@@ -24,14 +24,19 @@ and publishes, at ``publish_hz`` on the node clock:
     health: ``good_age_s`` (time since the last good sample), ``window_received``,
     ``window_rejected``, ``window_rejected_share``, ``stale_s``, ``warn_rejected_share``,
     ``error_rejected_share``, ``rejected_bad_roll_params``, ``roll_error`` (why the last
-    ``roll/params`` record was refused), ``last_rejection``, ``topic_token``; ``nan``
-    where undefined. Level (:func:`gyro_nodes.pipeline.summary_status`; the message gives
+    ``roll/params`` record was refused), ``last_rejection``, ``topic_token``;
+    ``theory_source`` (``declared``, ``identified`` or ``''``), ``predicted_mean``,
+    ``predicted_variance``, ``predicted_std``, ``predicted_std_ci95_low``,
+    ``predicted_std_ci95_high`` (the roll of ``identified_topic``, :mod:`._identified`);
+    ``nan`` where undefined. Level (:func:`gyro_nodes.pipeline.summary_status`; the message gives
     every reason): STALE before the first sample and after ``stale_s`` without a good
     sample; ERROR if the window std exceeds ``error_std`` or the window's rejected share
     ``error_rejected_share``; WARN for ``warn_std``, ``warn_rejected_share``, an interval
     that fails its lag-1 check or comes from automatic batches, or a refused ``roll/params``
-    record; else OK. The window and the health are taken at the present: the input's
-    latest stamp, advanced by the node clock since that message arrived.
+    record; with ``limits_on_predicted``, the predicted std is judged against the limits
+    too (a ``forecast:`` in the message); else OK. The window and the health are taken at
+    the present: the input's latest stamp, advanced by the node clock since that message
+    arrived.
 ``estimator/<instrument>/<channel>`` (std_msgs/Float64MultiArray)
     The same statistics for plotting, ``data`` in the order of :data:`STAT_FIELDS`
     (``layout.dim[0].label`` lists them, comma-separated).
@@ -231,6 +236,18 @@ SPECS = [
         [],
         "more topics to record: 'TOPIC' (type and QoS of its publisher) or 'TOPIC:pkg/msg/Type'",
         read_only=True,
+    ),
+    Spec(
+        'identified_topic',
+        'roll/identified',
+        'the identified roll (roll_identifier): the theory of instruments whose roll is not '
+        "declared, a prediction beside it where it is; '': not followed",
+        read_only=True,
+    ),
+    Spec(
+        'limits_on_predicted',
+        False,
+        'judge warn_std/error_std on the predicted std too (a forecast for this sea)',
     ),
     Spec(
         'bag_fsync',
@@ -594,6 +611,11 @@ class ErrorEstimatorNode(Node):
             )
             self.get_logger().info(f'recording into {self._bag.path}')
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self._identified = None
+        if values['identified_topic']:
+            from ._identified import IdentifiedFollower
+
+            self._identified = IdentifiedFollower(self, values['identified_topic'])
         self._poll_timer = self.create_timer(0.2, self._poll, clock=self._steady_clock())
         self._timer = None
         self._restart_timer()
@@ -666,6 +688,8 @@ class ErrorEstimatorNode(Node):
             if topic not in self._inputs:
                 self._inputs[topic] = _Input(self, topic)
                 self._after[self._inputs[topic].label] = None
+        for inp in self._inputs.values():
+            inp.pipe.limits_on_predicted = bool(values['limits_on_predicted'])
 
     def _apply(self, built, params):
         self._configure(built)
@@ -694,6 +718,8 @@ class ErrorEstimatorNode(Node):
             inp.poll()
         for extra in self._extras:
             extra.poll()
+        if self._identified is not None:
+            self._identified.poll()
 
     def _follow_roll(self, topic):
         if topic in self._rolls:
@@ -811,8 +837,10 @@ class ErrorEstimatorNode(Node):
             self._bag.close()
 
     def destroy_node(self):
-        """Finish the bag, then destroy the node."""
+        """Finish the bag, stop the prediction worker, then destroy the node."""
         self.close_bag()
+        if getattr(self, '_identified', None) is not None:
+            self._identified.shutdown()
         return super().destroy_node()
 
 
