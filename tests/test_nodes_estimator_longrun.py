@@ -244,6 +244,8 @@ def test_clock_steps_keep_log_times_monotonic_per_file_and_the_statistics(
     assert a.keys() == b.keys()
     for name, d in a.items():
         for key, value in d.items():
+            if key == 'good_age_s':  # the age at the moment of asking, not a statistic
+                continue
             other = b[name][key]
             if isinstance(value, float) and math.isnan(value):
                 assert isinstance(other, float) and math.isnan(other), (name, key)

@@ -136,8 +136,10 @@ def test_nan_messages_show_on_diagnostics_and_move_no_statistic(
             ros_executor, lambda: all(latest[n][0] > t_now + 0.6 for n in stat_names), TIMEOUT
         )
         assert n_pub <= len(inputs)
+        # good_age_s is the age of the last good sample at the present: it grows by design
         for n in stat_names:
-            assert latest[n][2] == before[n], n
+            now = {k: v for k, v in latest[n][2].items() if k != 'good_age_s'}
+            assert now == {k: v for k, v in before[n].items() if k != 'good_age_s'}, n
         _alive(procs)
     finally:
         codes = stop_processes(procs)

@@ -441,26 +441,28 @@ def run_demo(args):
             if suite is not None:
                 suite.close()  # destroys the estimator: its bag is finished
             rclpy.try_shutdown(context=context)
-    print('\n'.join(_table(summaries)))
-    print('\n' + '\n'.join(health_table(health)))
-    if recorded is not None:
-        print(f'\nbag: {recorded.path} ({recorded.message_count} messages)')
-    if stop.requested:
-        done = min(g.published for g in gens) / args.rate if suite is not None else 0.0
-        print(f'stopped by {stop.name} after {done:.0f} s of roll', file=sys.stderr)
-        return stop.exit_code
-    if recorded is not None and getattr(args, 'report', False):
-        from ..report import report_after_run
+        # still inside the signal handlers: a stop while the tables or the report are
+        # written ends the command with its code, never by the default action
+        print('\n'.join(_table(summaries)))
+        print('\n' + '\n'.join(health_table(health)))
+        if recorded is not None:
+            print(f'\nbag: {recorded.path} ({recorded.message_count} messages)')
+        if stop.requested:
+            done = min(g.published for g in gens) / args.rate if suite is not None else 0.0
+            print(f'stopped by {stop.name} after {done:.0f} s of roll', file=sys.stderr)
+            return stop.exit_code
+        if recorded is not None and getattr(args, 'report', False):
+            from ..report import report_after_run
 
-        report_after_run(args.out, _instrument_params(args), sys.stdout)
-    bad = [
-        n
-        for n, d in summaries.items()
-        if not math.isnan(d['ci95_variance_low'])
-        and not math.isnan(d['theory_variance'])
-        and not d['ci95_variance_low'] <= d['theory_variance'] <= d['ci95_variance_high']
-    ]
-    return 1 if bad else 0
+            report_after_run(args.out, _instrument_params(args), sys.stdout)
+        bad = [
+            n
+            for n, d in summaries.items()
+            if not math.isnan(d['ci95_variance_low'])
+            and not math.isnan(d['theory_variance'])
+            and not d['ci95_variance_low'] <= d['theory_variance'] <= d['ci95_variance_high']
+        ]
+        return 1 if bad else 0
 
 
 def _instrument_params(args):
