@@ -262,7 +262,10 @@ def test_sample_processing_is_not_delayed_by_a_refit(
     assert len(fits) >= 2
     during = [lat for t, lat in latency if any(a <= t <= b for a, b in fits)]
     outside = [lat for t, lat in latency if not any(a <= t <= b for a, b in fits)]
-    assert len(during) > 300 and len(outside) > 300, (len(during), len(outside))
+    # a fit of this window takes 0.4 s on a quiet machine (several s on a loaded one): at
+    # 100 messages a second the two refits cover 80 samples or more. With fewer samples the
+    # p99 below is closer to their maximum, which makes the bound stricter, not looser
+    assert len(during) >= 50 and len(outside) > 300, (len(during), len(outside))
     p50_d, p99_d = _percentiles(during)
     p50_o, p99_o = _percentiles(outside)
     print(
