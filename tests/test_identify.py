@@ -259,3 +259,40 @@ def test_predicted_std_interval_covers_the_truth():
     lo, hi = binom.ppf(0.0005, n - refused, 0.95), binom.ppf(0.9995, n - refused, 0.95)
     for ch, k in covered.items():
         assert lo <= k <= hi, (ch, k, n - refused, lo, hi)
+
+
+@pytest.mark.parametrize('rolls', [[ROLL_A], [ROLL_A, ROLL_B]], ids=['K1', 'K2'])
+def test_refinement_on_all_samples_is_the_full_optimization(rolls):
+    """The Newton refinement of the thinned search's optimum (the fast path) reaches the
+    maximum of the likelihood on all samples that L-BFGS-B from the same start (the full
+    path) reaches: every log-parameter within 0.05 of its standard error. Both stop far
+    closer than that (the refinement within 1e-3 standard errors, L-BFGS-B at a gradient
+    of 1e-7 per sample), so the bound is the optimizers' agreement, not a tolerance of the
+    estimate; the likelihoods agree to 0.01 (a 0.05 SE step costs 0.05^2 / 2 of log L)."""
+    t, y = _record(rolls, 1200.0, 7, fine_dt=0.05, mean_steps=2, gap=None)
+    K = len(rolls)
+    fast = idf.identify_roll(t, y, max_components=K, exhaustive=True, search_samples=1000)
+    full = idf._identify(t, y, None, K, idf.GAP_FACTOR, idf.MIN_PERIODS, 0, 1000, True, 1.5,
+                         None, full_path=True)
+    assert fast.K == full.K == K and fast.thinned_by > 1
+    se = np.sqrt(np.diag(fast.covariance))
+    held = se == 0.0                      # the noise of this noise-free record is held
+    assert np.all(np.abs(fast.log_params - full.log_params)[~held] < 0.05 * se[~held])
+    assert abs(fast.log_likelihood - full.log_likelihood) < 0.01
+    assert np.allclose(fast.covariance, full.covariance, rtol=0.02, atol=1e-12)
+
+
+def test_warm_start_from_the_previous_window():
+    """A refit from the previous window's identification finds the same optimum as a cold
+    fit (it adds one start), and anything but an Identification is refused."""
+    t, y = _record([ROLL_A, ROLL_B], 1200.0, 2)
+    cold = idf.identify_roll(t, y, max_components=3)
+    t2, y2 = _record([ROLL_A, ROLL_B], 1200.0, 3)
+    warm = idf.identify_roll(t2, y2, max_components=3, start=cold)
+    again = idf.identify_roll(t2, y2, max_components=3)
+    assert warm.K == again.K == 2
+    se = np.sqrt(np.diag(again.covariance))
+    free = se > 0
+    assert np.all(np.abs(warm.log_params - again.log_params)[free] < 0.05 * se[free])
+    with pytest.raises(idf.ParameterError, match='start'):
+        idf.identify_roll(t2, y2, start=cold.log_params)

@@ -38,8 +38,13 @@ gradient of the log-likelihood is exact, by celerite2's reverse-mode kernels
 peaks of the Welch spectrum (of each segment, interpolated onto its median step for this
 purpose only), the fit with one component less plus a new one at the largest peak it leaves,
 and perturbations of these. Long records are first fitted on every ``m``-th sample (the exact
-likelihood of that thinned record: no approximation, only less information) and the best
-start is then polished on all samples.
+likelihood of that thinned record: no approximation, only less information; ``m`` keeps the
+thinned Nyquist frequency at least 4 times above every Welch peak's ``lam`` plus three
+half-widths, :func:`_thinning`), ``K`` is chosen there, and the chosen fit is then refined on
+all samples by Newton's method with the Hessian of the exact gradient (:func:`_refine`,
+L-BFGS-B where that does not apply). The fit runs with one BLAS thread (``threadpoolctl``):
+the optimizer's BLAS calls are on a few elements, and on several threads they spin.
+A previous identification can be given as one more start (``start=``, a node's refits).
 
 Uncertainty. The covariance of the log-parameters is the inverse of the observed
 information, the Hessian of the negative log-likelihood at the optimum, by central
@@ -841,7 +846,7 @@ def _starts(K, peaks, prev, var, T, rng, spectrum=(None, None), dt=1.0):
     return starts
 
 
-def _fit_K(K, lik, record, peaks, prev, var, rng, spectrum):
+def _fit_K(K, lik, record, peaks, prev, var, rng, spectrum, warm=None):
     """Best of several starts on ``lik``: each for a few iterations, the best to the end.
 
     Up to two components the gradient is exact and every start is tried; beyond, each
@@ -854,11 +859,63 @@ def _fit_K(K, lik, record, peaks, prev, var, rng, spectrum):
                      record.median_step_s)
     if K > 2 and prev is not None:
         starts = [s for s in starts if s[0] == 'nested']
+    if warm is not None:
+        starts.append(('previous', np.asarray(warm, dtype=float)))
     tries = [_optimize(lik, x0, bounds, maxiter=20 if K > 2 else 30, gtol=1e-5)
              for _, x0 in starts]
     x = max(tries, key=lambda r: r[1])[0]
     x, ll, ok = _optimize(lik, x, bounds, maxiter=60 if K > 2 else 200)
     return _Fit(K, x, ll, ok)
+
+
+def _refine(lik, x0, bounds, decrement=1e-6, max_steps=10):
+    """Newton's method on all samples from the thinned search's optimum, or None.
+
+    The Hessian is taken once, at the start, by central differences of the exact gradient
+    (``2 p`` gradients, the same as the observed information); the steps that follow reuse
+    it (a chord method: one gradient a step, linear convergence at the rate of the
+    Hessian's relative change over the step, small since the thinned optimum is a few
+    standard errors from the full one). It stops when the Newton decrement
+    ``g' (-H)^-1 g``, the squared distance to the optimum in units of the standard errors
+    of the observed information, is below ``decrement`` (1e-6: within 1e-3 standard
+    errors). A noise variance with less than unit information is held, as in the observed
+    information of the result. Only with the exact gradient (``p <= 7``, two components);
+    None (the caller falls back to L-BFGS-B) for more components, for a parameter at its
+    bound, where the Hessian is not negative definite, where a step would leave the bounds
+    or lower the likelihood, or after ``max_steps`` steps.
+    """
+    if x0.size > 7:
+        return None
+    lo = np.array([b[0] for b in bounds])
+    hi = np.array([b[1] for b in bounds])
+    x = np.clip(np.asarray(x0, dtype=float), lo, hi)
+    if np.any((x - lo < 1e-3) | (hi - x < 1e-3)):
+        return None
+    ll, g = lik.value_and_grad(x)
+    if not (math.isfinite(ll) and np.all(np.isfinite(g))):
+        return None
+    A = -_hessian(lik, x)
+    # the noise of a (nearly) noise-free record, with less than unit information, is held
+    # where it is, as the observed information does (_finish)
+    free = np.ones(x.size, dtype=bool)
+    free[-1] = A[-1, -1] >= 1.0
+    try:
+        chol = np.linalg.cholesky(A[np.ix_(free, free)])
+    except np.linalg.LinAlgError:
+        return None
+    for _ in range(max_steps):
+        step = np.zeros(x.size)
+        step[free] = np.linalg.solve(chol.T, np.linalg.solve(chol, g[free]))
+        if float(g @ step) < decrement:
+            return x, ll, True
+        xn = x + step
+        if np.any((xn - lo < 1e-3) | (hi - xn < 1e-3)):
+            return None
+        lln, gn = lik.value_and_grad(xn)
+        if not (math.isfinite(lln) and np.all(np.isfinite(gn)) and lln > ll - 1e-9):
+            return None
+        x, ll, g = xn, lln, gn
+    return None
 
 
 def _log_ci(value, se):
@@ -900,7 +957,8 @@ def _white_ll(y):
 
 def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
                   gap_factor=GAP_FACTOR, min_periods=MIN_PERIODS, seed=0,
-                  search_samples=_SEARCH_SAMPLES, exhaustive=False, max_variance_ratio=1.5):
+                  search_samples=_SEARCH_SAMPLES, exhaustive=False, max_variance_ratio=1.5,
+                  start=None):
     """Identify the roll process of a record by maximum likelihood, ``K`` by BIC.
 
     Parameters
@@ -927,6 +985,11 @@ def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
         non-stationary when they also differ by more than this factor; below it the record
         is kept with a note (a long record detects any slow drift of the sea state, which
         the average over the record then describes).
+    start : Identification, optional
+        A previous identification (the last window's, for a node's periodic refits): its
+        parameters are one more starting value for its ``K`` (on the thinned search and
+        for the refinement on all samples). It only adds a start: the search and the
+        criterion are those of a cold fit, and the result is the best optimum found.
 
     Returns
     -------
@@ -951,6 +1014,20 @@ def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
     >>> ident.K                                                   # doctest: +SKIP
     1
     """
+    from threadpoolctl import threadpool_limits
+
+    if start is not None and not isinstance(start, Identification):
+        raise ParameterError('start', type(start).__name__, 'must be an Identification or None')
+    # The optimizer's BLAS calls are on vectors of a few elements: on more than one thread
+    # they spend most of the fit spinning (measured: 3x the CPU time on a shared 2-core
+    # machine), and nothing in the fit is large enough for BLAS threads to pay.
+    with threadpool_limits(limits=1, user_api='blas'):
+        return _identify(t_s, theta, rate, max_components, gap_factor, min_periods, seed,
+                         search_samples, exhaustive, max_variance_ratio, start)
+
+
+def _identify(t_s, theta, rate, max_components, gap_factor, min_periods, seed,
+              search_samples, exhaustive, max_variance_ratio, start, full_path=False):
     max_components = int(max_components)
     if not 1 <= max_components <= 8:
         raise ParameterError('max_components', max_components, 'must be between 1 and 8')
@@ -983,7 +1060,8 @@ def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
                          'converged': None, 'bic': None, 'n': n_crit,
                          'note': 'not fitted: the criterion rose at a smaller K'})
             continue
-        fit = _fit_K(K, lik, record, peaks, prev, var, rng, (w, S))
+        warm = start.log_params if start is not None and start.K == K else None
+        fit = _fit_K(K, lik, record, peaks, prev, var, rng, (w, S), warm)
         fits.append(fit)
         prev = fit.x
         rows.append(row(K, fit.ll, fit.converged))
@@ -997,8 +1075,13 @@ def identify_roll(t_s, theta, rate=None, *, max_components=MAX_COMPONENTS,
             f'best (BIC of K = 1 higher by {rows[1]["bic"] - rows[0]["bic"]:.4g})',
             base_details)
     fit = fits[best_row['K'] - 1]
-    if m > 1:                         # polish the chosen K on every sample
-        x, ll, ok = _optimize(lik_full, fit.x, _bounds(fit.K, record, var))
+    if m > 1:                         # refine the chosen K on every sample
+        bounds = _bounds(fit.K, record, var)
+        refined = _refine(lik_full, fit.x, bounds) if full_path is False else None
+        if refined is None:
+            x, ll, ok = _optimize(lik_full, fit.x, bounds)
+        else:
+            x, ll, ok = refined
         fit = _Fit(fit.K, x, ll, ok)
     return _finish(record, lik_full, fit, tuple(rows), min_periods, base_details, m,
                    max_variance_ratio)
