@@ -6,7 +6,10 @@ rad^2) on stamps with +-10% jitter. Each row is timed against ``scipy.signal.wel
 same window in the same run (the baseline: the model-free spectrum a user would otherwise
 compute; segments of 4096 samples), best of the rounds for the baseline, one fit for ours
 (a fit is deterministic and long). Also one exact log-likelihood and one with its gradient
-(K = 2), the unit of the optimizer's work.
+(K = 2), the unit of the optimizer's work, and a refit of the next window (another seed)
+warm-started from the first one's identification (``start=``, the node's periodic refits).
+Wall time and CPU time (``time.process_time``) both: on a shared machine the wall time
+measures the load, the CPU time the work; the ratios are CPU against CPU.
 
     python benchmarks/bench_identify.py [--rounds N]
 """
@@ -44,13 +47,21 @@ def window(rate_hz, seed=1):
 def best(f, rounds):
     out = []
     for _ in range(rounds):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         f()
-        out.append(time.perf_counter() - t0)
+        out.append(time.process_time() - t0)
     return min(out)
 
 
+def timed(f):
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = f()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
 def main(argv=None):
+    import scipy.optimize  # noqa: F401  (imported once by a node, not at each refit)
+    import scipy.stats  # noqa: F401
     from scipy.signal import welch
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,24 +70,27 @@ def main(argv=None):
     rows = []
     for rate in (10.0, 100.0):
         t, y = window(rate)
-        welch_s = best(lambda y=y, rate=rate: welch(y, fs=rate, nperseg=4096), args.rounds)
+        welch_s = best(lambda y=y, rate=rate: welch(y, fs=rate, nperseg=4096),
+                       max(args.rounds, 20))
         rec = idf.prepare_record(t, y)
         lik = idf._Likelihood(rec.t, rec.y)
         x = idf._pack([0.03, 0.01], [0.1, 0.15], [0.8, 1.6], 1e-6)
         ll_s = best(lambda: lik.value(x), args.rounds)
         grad_s = best(lambda: lik.value_and_grad(x), args.rounds)
-        t0 = time.perf_counter()
-        ident = idf.identify_roll(t, y)
-        fit_s = time.perf_counter() - t0
+        ident, fit_w, fit_c = timed(lambda t=t, y=y: idf.identify_roll(t, y))
+        t2, y2 = window(rate, seed=2)
+        _, warm_w, warm_c = timed(lambda: idf.identify_roll(t2, y2, start=ident))
         periods = ', '.join(f'{c.period_s:.3f}' for c in ident.components)
-        rows.append((rate, t.size, welch_s, ll_s, grad_s, fit_s, ident.K, periods,
-                     ident.thinned_by))
-    print('| rate | samples | welch (ms) | log L (ms) | log L + gradient (ms) | fit (s) | '
-          'fit / welch | K | periods (s) | search on every m-th |')
-    print('|---|---|---|---|---|---|---|---|---|---|')
-    for rate, n, w, ll, g, fit, K, per, m in rows:
+        rows.append((rate, t.size, welch_s, ll_s, grad_s, fit_w, fit_c, warm_w, warm_c,
+                     ident.K, periods, ident.thinned_by))
+    print('| rate | samples | welch CPU (ms) | log L CPU (ms) | log L + gradient CPU (ms) | '
+          'fit wall / CPU (s) | fit CPU / welch CPU | warm refit wall / CPU (s) | K | '
+          'periods (s) | search on every m-th |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
+    for rate, n, w, ll, g, fw, fc, ww, wc, K, per, m in rows:
         print(f'| {rate:g} Hz | {n} | {w * 1e3:.2f} | {ll * 1e3:.2f} | {g * 1e3:.2f} | '
-              f'{fit:.2f} | {fit / w:.0f} | {K} | {per} | {m} |')
+              f'{fw:.2f} / {fc:.2f} | {fc / w:.0f} | {ww:.2f} / {wc:.2f} | {K} | {per} | '
+              f'{m} |')
     print(f'\nos.cpu_count() = {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}')
 
 

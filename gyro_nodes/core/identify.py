@@ -868,21 +868,23 @@ def _fit_K(K, lik, record, peaks, prev, var, rng, spectrum, warm=None):
     return _Fit(K, x, ll, ok)
 
 
-def _refine(lik, x0, bounds, decrement=1e-6, max_steps=10):
+def _refine(lik, x0, bounds, decrement=1e-6, max_steps=40):
     """Newton's method on all samples from the thinned search's optimum, or None.
 
     The Hessian is taken once, at the start, by central differences of the exact gradient
-    (``2 p`` gradients, the same as the observed information); the steps that follow reuse
-    it (a chord method: one gradient a step, linear convergence at the rate of the
-    Hessian's relative change over the step, small since the thinned optimum is a few
-    standard errors from the full one). It stops when the Newton decrement
-    ``g' (-H)^-1 g``, the squared distance to the optimum in units of the standard errors
-    of the observed information, is below ``decrement`` (1e-6: within 1e-3 standard
-    errors). A noise variance with less than unit information is held, as in the observed
-    information of the result. Only with the exact gradient (``p <= 7``, two components);
-    None (the caller falls back to L-BFGS-B) for more components, for a parameter at its
-    bound, where the Hessian is not negative definite, where a step would leave the bounds
-    or lower the likelihood, or after ``max_steps`` steps.
+    (``2 p`` gradients, the same as the observed information); the steps that follow
+    update it by BFGS from the exact gradients' differences (one gradient a step,
+    superlinear: the update learns the curvature along the way, e.g. the noise variance of
+    a nearly noise-free record, whose log-likelihood flattens as it decreases). It stops
+    when the Newton decrement ``g' A^-1 g`` (``A`` the current negative Hessian), the
+    squared distance to the optimum in units of the standard errors, is below
+    ``decrement`` (1e-6: within 1e-3 standard errors). A noise variance with less than
+    unit information at the start is held, as in the observed information of the result,
+    and one that a step takes below its lower bound is held there (as L-BFGS-B would).
+    Only with the exact gradient (``p <= 7``, two components); None (the caller falls back
+    to L-BFGS-B) for more components, for a parameter at its bound, where the Hessian is
+    not negative definite, where a step would leave the bounds or lower the likelihood, or
+    after ``max_steps`` steps.
     """
     if x0.size > 7:
         return None
@@ -899,21 +901,35 @@ def _refine(lik, x0, bounds, decrement=1e-6, max_steps=10):
     # where it is, as the observed information does (_finish)
     free = np.ones(x.size, dtype=bool)
     free[-1] = A[-1, -1] >= 1.0
-    try:
-        chol = np.linalg.cholesky(A[np.ix_(free, free)])
-    except np.linalg.LinAlgError:
-        return None
+    A = A[np.ix_(free, free)]
     for _ in range(max_steps):
-        step = np.zeros(x.size)
-        step[free] = np.linalg.solve(chol.T, np.linalg.solve(chol, g[free]))
-        if float(g @ step) < decrement:
+        try:
+            step_f = np.linalg.solve(A, g[free])
+        except np.linalg.LinAlgError:
+            return None
+        dec = float(g[free] @ step_f)
+        if not dec >= 0.0:
+            return None
+        if dec < decrement:
             return x, ll, True
-        xn = x + step
-        if np.any((xn - lo < 1e-3) | (hi - xn < 1e-3)):
+        xn = x.copy()
+        xn[free] += step_f
+        if free[-1] and xn[-1] - lo[-1] < 1e-3:
+            # the noise of a noise-free record walks to its lower bound, where L-BFGS-B
+            # would hold it too: held there, the others go on
+            xn[-1] = lo[-1]
+            free[-1] = False
+            A = A[:-1, :-1]
+        if np.any((xn - lo < 0.0) | (hi - xn < 1e-3)):
             return None
         lln, gn = lik.value_and_grad(xn)
         if not (math.isfinite(lln) and np.all(np.isfinite(gn)) and lln > ll - 1e-9):
             return None
+        sv, yv = (xn - x)[free], g[free] - gn[free]
+        sy = float(sv @ yv)
+        if sy > 0.0:                 # BFGS update of the negative Hessian
+            As = A @ sv
+            A = A - np.outer(As, As) / float(sv @ As) + np.outer(yv, yv) / sy
         x, ll, g = xn, lln, gn
     return None
 
