@@ -1,14 +1,19 @@
 """Helpers of the node tests that need no fixture; importing this module imports no rclpy."""
 
+import contextlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
+import pytest
+
 __all__ = ['spin_until', 'process_env', 'start_process', 'stop_processes', 'DIAGNOSTIC_KEYS',
-           'run_python']
+           'run_python', 'mounted_tmpfs']
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -124,3 +129,26 @@ def stop_processes(procs, timeout=20.0):
             codes[p.args[2]] = 'killed'
         p.log.close()
     return codes
+
+
+@contextlib.contextmanager
+def mounted_tmpfs(tmp_path, size):
+    """Yield a new directory under ``tmp_path`` with a tmpfs of ``size`` (``mount``'s syntax,
+    e.g. ``256k``) mounted on it, unmounted afterwards; skip the test where it cannot be
+    mounted (it needs root)."""
+    mount = shutil.which('mount')
+    point = tmp_path / f'fs_{uuid.uuid4().hex[:8]}'
+    point.mkdir()
+    if os.geteuid() != 0 or mount is None:
+        pytest.skip('mounting a small file system needs root')
+    done = subprocess.run(
+        [mount, '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs', str(point)],
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {done.stderr.strip()}')
+    try:
+        yield point
+    finally:
+        subprocess.run(['umount', '-l', str(point)], check=False)

@@ -9,9 +9,6 @@ and, everywhere, through a file object that refuses writes beyond a quota.
 
 import errno
 import os
-import shutil
-import subprocess
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +23,7 @@ from msgs_util import (
     roll_to_imu,
     roll_to_imu_batch,
 )
+from ros_helpers import mounted_tmpfs
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS
@@ -291,22 +289,8 @@ def test_disk_full_with_no_room_left_keeps_every_whole_chunk(tmp_path):
 @pytest.fixture
 def small_fs(tmp_path):
     """A 256 KiB tmpfs mounted for the test (needs root; skipped elsewhere)."""
-    mount = shutil.which('mount')
-    point = tmp_path / f'fs_{uuid.uuid4().hex[:8]}'
-    point.mkdir()
-    if os.geteuid() != 0 or mount is None:
-        pytest.skip('mounting a small file system needs root')
-    done = subprocess.run(
-        [mount, '-t', 'tmpfs', '-o', 'size=256k', 'tmpfs', str(point)],
-        capture_output=True,
-        text=True,
-    )
-    if done.returncode != 0:
-        pytest.skip(f'cannot mount a tmpfs here: {done.stderr.strip()}')
-    try:
+    with mounted_tmpfs(tmp_path, '256k') as point:
         yield point
-    finally:
-        subprocess.run(['umount', '-l', str(point)], check=False)
 
 
 def test_disk_full_on_a_real_small_file_system(small_fs):

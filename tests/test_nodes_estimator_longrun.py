@@ -3,15 +3,13 @@ parameter file, a full disk, clock steps (in process: the node's clock is driven
 ``/clock``, the injected clock source, instead of changing the machine's clock)."""
 
 import math
-import os
-import shutil
-import subprocess
-import uuid
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+
+from ros_helpers import mounted_tmpfs
 
 REPO = Path(__file__).resolve().parents[1]
 TIMEOUT = 30.0
@@ -137,22 +135,8 @@ def _feed(ros_executor, spin_until, inst, estimators, imu_pub, k0, n, rng):
 @pytest.fixture
 def small_fs(tmp_path):
     """A 1.5 MiB tmpfs mounted for the test (needs root; skipped elsewhere)."""
-    mount = shutil.which('mount')
-    point = tmp_path / f'fs_{uuid.uuid4().hex[:8]}'
-    point.mkdir()
-    if os.geteuid() != 0 or mount is None:
-        pytest.skip('mounting a small file system needs root')
-    done = subprocess.run(
-        [mount, '-t', 'tmpfs', '-o', 'size=1536k', 'tmpfs', str(point)],
-        capture_output=True,
-        text=True,
-    )
-    if done.returncode != 0:
-        pytest.skip(f'cannot mount a tmpfs here: {done.stderr.strip()}')
-    try:
+    with mounted_tmpfs(tmp_path, '1536k') as point:
         yield point
-    finally:
-        subprocess.run(['umount', '-l', str(point)], check=False)
 
 
 def test_a_full_disk_stops_the_recording_not_the_estimator(
