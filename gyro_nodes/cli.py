@@ -24,6 +24,8 @@ import argparse
 import importlib
 import json
 import math
+import os
+import signal
 import sys
 from dataclasses import dataclass
 from typing import Callable, Union
@@ -33,7 +35,7 @@ import numpy as np
 from .cli_args import add_roll_arguments, key_values, roll_params
 from .core.errors import InfiniteVarianceError, ParameterError
 
-__all__ = ['main', 'build_parser', 'Subcommand', 'SUBCOMMANDS', 'reproduce_rows',
+__all__ = ['main', 'console_main', 'build_parser', 'Subcommand', 'SUBCOMMANDS', 'reproduce_rows',
            'add_roll_arguments', 'roll_params']
 
 PROG = 'gyro-errors'
@@ -679,8 +681,12 @@ def _one_line(text):
     return ' '.join(str(text).split())
 
 
-def main(argv=None):
-    """Entry point of ``gyro-errors``; returns the exit code."""
+def main(argv=None, *, process=False):
+    """Run one ``gyro-errors`` command; returns the exit code.
+
+    ``process=True`` (the executable, :func:`console_main`): after the command, stop signals
+    are ignored until the process ends (:class:`gyro_nodes.stop.CommandSignals`).
+    """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -689,15 +695,32 @@ def main(argv=None):
     except _UsageError as exc:
         print(f'{_one_line(exc)} (see {PROG} --help)', file=sys.stderr)
         return 2
-    try:
-        return int(args._subcommand.resolve()(args) or 0)
-    except (ParameterError, InfiniteVarianceError) as exc:
-        print(f'{PROG}: error: {_one_line(exc)}', file=sys.stderr)
-        return 2
-    except (ArithmeticError, np.linalg.LinAlgError) as exc:
-        print(f'{PROG}: numerical failure: {_one_line(exc)}', file=sys.stderr)
-        return 1
+    from .stop import CommandSignals, StopRequested
+
+    with CommandSignals(ignore_after=process):
+        try:
+            return int(args._subcommand.resolve()(args) or 0)
+        except (ParameterError, InfiniteVarianceError) as exc:
+            print(f'{PROG}: error: {_one_line(exc)}', file=sys.stderr)
+            return 2
+        except (ArithmeticError, np.linalg.LinAlgError) as exc:
+            print(f'{PROG}: numerical failure: {_one_line(exc)}', file=sys.stderr)
+            return 1
+        except StopRequested as exc:
+            print(f'{PROG}: stopped by {exc}', file=sys.stderr)
+            return exc.exit_code
+        except BrokenPipeError:
+            # the reader of stdout has gone (``| head``): not an error of the command; stdout
+            # is pointed at /dev/null so that the interpreter's final flush stays quiet
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            return 128 + signal.SIGPIPE
+
+
+def console_main():
+    """The ``gyro-errors`` executable: :func:`main` as the whole process."""
+    sys.exit(main(process=True))
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    console_main()

@@ -111,9 +111,7 @@ def test_demo_out_stops_cleanly_at_random_moments(tmp_path):
             log.close()
         text = (tmp_path / f'demo_{k}.log').read_text()
         assert 'Traceback' not in text, text
-        # 0: it had finished before the signal; -sig: the signal came after the command had
-        # returned (interpreter exit), when the bag was already finished
-        assert code in (0, 128 + sig) or (code == -sig and 'bag:' in text), text
+        assert code in (0, 128 + sig), text  # 0: it had finished before the signal
         counts = _opens_complete(out)
         results.append((sig.name, round(delay, 2), code, sum(counts.values())))
     print('demo stops (signal, delay s, exit code, messages):', results)
