@@ -224,3 +224,21 @@ def test_references_agree(rows):
     assert len(refs) >= 20
     for r in refs:
         assert r['agrees'] is True, r
+
+
+def test_the_demo_quotes_the_printed_values(rows):
+    # the demo's paper column is what the papers print, not the exact values: each entry is
+    # the printed value of its row, and its note names the exact value the engine computes
+    from gyro_nodes.nodes.demo import PAPER, PAPER_ROWS
+
+    assert set(PAPER) == set(PAPER_ROWS)
+    for channel, (model, quantity, units) in PAPER_ROWS.items():
+        (row,) = [
+            r
+            for r in rows
+            if (r['model'], r['quantity'], r['units']) == (model, quantity, units)
+        ]
+        value, note = PAPER[channel]
+        assert value == row['printed_value'], channel
+        exact = float(re.search(r'\(exact ([-0-9.e]+)', note).group(1))
+        assert exact == pytest.approx(row['computed'], rel=5e-4), (channel, note)

@@ -32,6 +32,7 @@ __all__ = [
     'demo_specs',
     'health_table',
     'PAPER',
+    'PAPER_ROWS',
     'DEFAULT_DURATION_S',
     'DEFAULT_RATE_HZ',
 ]
@@ -39,14 +40,45 @@ __all__ = [
 DEFAULT_DURATION_S = 3600.0
 DEFAULT_RATE_HZ = 20.0
 
-#: Printed values of the papers (``gyro-errors reproduce``): channel -> (std, source).
+#: What the papers print (``gyro-errors reproduce`` gives each with its exact value and the
+#: reason for the difference): channel -> (printed value in SI, where and what). The ratio
+#: std/paper is against the printed number, as an engineer holding the paper would take it.
+#: ``tests/test_cli.py`` checks each against the printed column of :mod:`gyro_nodes.papers`.
 PAPER = {
-    'rivkin/gyrotachometer/error': (3.913e-4, 'Rivkin 1989, sigma_e (rate-form roll)'),
-    'roitenberg/gyrostabilizer/alpha': (7.664e-4, 'Roitenberg 1960, sigma_alpha = 2.63 arcmin'),
-    'roitenberg/gyropendulum/alpha': (
-        2.089e-5,
-        'Roitenberg 1960, sigma_alpha = 4.3 arcsec (a_H = 0.006)',
+    'rivkin/gyrotachometer/error': (
+        3.88e-4,
+        'Rivkin 1989, section 4, example 2: sigma_e = 3,88e-4 1/s printed, the root of its '
+        'D[e] = 15.04e-8 (exact 3.913e-4)',
     ),
+    'roitenberg/gyrostabilizer/alpha': (
+        0.777e-3,
+        "Roitenberg 1960, section 1: sigma_alpha = 0,777e-3 rad (2,7') printed, the root of "
+        'its slipped D[alpha] = 0.603e-6 (exact 7.664e-4)',
+    ),
+    'roitenberg/gyrostabilizer/beta': (
+        0.332,
+        'Roitenberg 1960, section 1: sigma_beta = 0,332 rad printed (exact 0.3297 with nu = 0.8)',
+    ),
+    'roitenberg/gyropendulum/alpha': (
+        2.09e-5,
+        'Roitenberg 1960, section 2: sigma_alpha = 2.09e-5 rad (about 4.3 arcsec) printed, '
+        'a_H = 0.006 (exact 2.089e-5)',
+    ),
+    'roitenberg/gyropendulum/beta': (
+        0.83e-3,
+        'Roitenberg 1960, section 2: sigma_beta = 0.83e-3 rad printed, a_H = 0.006 '
+        '(exact 8.318e-4)',
+    ),
+}
+
+#: The rows of :func:`gyro_nodes.papers.reproduce_rows` that :data:`PAPER` quotes:
+#: channel -> (model, quantity, units).
+PAPER_ROWS = {
+    'rivkin/gyrotachometer/error': ('gyrotachometer', 'sigma_e', '1/s'),
+    'roitenberg/gyrostabilizer/alpha': ('gyrostabilizer', 'sigma_alpha', 'rad'),
+    'roitenberg/gyrostabilizer/beta': ('gyrostabilizer', 'sigma_beta', 'rad'),
+    'roitenberg/gyropendulum/alpha': ('gyropendulum', 'sigma_alpha (a_H = 0.006)', 'rad'),
+    'roitenberg/gyropendulum/beta': ('gyropendulum', 'sigma_beta (a_H = 0.006)', 'rad'),
 }
 
 #: Start-up left out of the statistics: the rate-form path reconstructs the roll with the
