@@ -624,6 +624,41 @@ def test_estimator_diagnostics_keys_and_levels(
     assert float(kv['warn_std']) == 1e-9
 
 
+def test_a_long_hold_is_handed_on_in_slices_in_stamp_order(
+    ros_context, ros_executor, spin_until, unique_topic
+):
+    # 5000 samples wait for a theory; when it comes, no callback hands on more than a slice
+    # (the executor is not stalled for the whole backlog), samples that arrive meanwhile
+    # queue behind the held ones, and the statistics are those of every sample in order
+    from gyro_nodes.nodes import error_estimator as ee
+
+    roll = RollProcess.from_params(form='angle')
+    est, tap, pub, diag = _estimator_rig(ros_context, ros_executor, spin_until, unique_topic)
+    inp = est.inputs['gyrostabilizer/output']
+    rng = np.random.default_rng(9)
+    n, extra = 5000, 300
+    t = [10**9 + k * 50_000_000 for k in range(n + extra)]
+    v = rng.normal(size=(n + extra, 2))
+    for k in range(0, n, 500):  # the input queue keeps 1000 messages
+        _joint_states(pub, t[k : k + 500], v[k : k + 500])
+        assert spin_until(ros_executor, lambda k=k: inp.held == k + 500, TIMEOUT)
+    calls = []
+    process = inp.pipe.process_sample
+    inp.pipe.process_sample = lambda *a: (calls.append(len(calls)), process(*a))[1]
+    sliced = []
+    drain = inp._drain
+    inp._drain = lambda limit: (sliced.append(limit), drain(limit))[1]
+    _roll_params_pub(tap, roll, 20.0)
+    assert spin_until(ros_executor, lambda: inp.theory, TIMEOUT)
+    _joint_states(pub, t[n:], v[n:])
+    assert spin_until(ros_executor, lambda: inp.counts['ok'] == n + extra, TIMEOUT)
+    assert inp.held == 0 and len(calls) == n + extra
+    assert max(sliced) <= ee._RELEASE_PER_CALL and len(sliced) >= 2
+    got = est.summaries()['gyrostabilizer/beta']
+    assert got['samples'] == n + extra
+    assert got['variance'] == pytest.approx(np.var(v[:, 1], ddof=1), rel=1e-9)
+
+
 def test_estimator_keeps_the_samples_before_its_theory(
     ros_context, ros_executor, spin_until, unique_topic
 ):

@@ -464,6 +464,7 @@ def run_demo(args):
             if not stop.requested:
                 suite.run(on_tick=tick)
             progress.show(min(g.published for g in gens) / args.rate, final=True)
+            est.release_held()
             est.publish_now()
             summaries = est.summaries()
             health = _final_health(suite, est)

@@ -95,6 +95,7 @@ status name applies::
          '*/deviation: error_std=0.05'        (fnmatch patterns; either key optional)
 """
 
+import collections
 import math
 import struct
 import time
@@ -261,6 +262,9 @@ SPECS = [
 
 _REPLAY_MAX = 1_000_000
 _THEORY_WAIT_S = 10.0
+#: Held samples handed on per poll (every 0.2 s) and per message while a hold is released.
+_RELEASE_PER_CALL = 2000
+_RELEASE_PER_MESSAGE = 8
 _STATS_QOS = 10
 _STAMPED = ('std_msgs/Header', 'builtin_interfaces/Time')  # first field: the log time
 
@@ -364,8 +368,9 @@ class _Input:
         self.health = None  # the instrument's <instrument>/input status, as received
         self._record = None  # the last params record received (its text)
         self._unlogged = []  # params records waiting for the first sample's stamp
-        self._held = []  # samples waiting for the first theory: (t_ns, values)
+        self._held = collections.deque()  # samples waiting for the first theory: (t_ns, values)
         self._held_since = None
+        self._releasing = False  # the held samples are being handed on
         self.sub = node.create_subscription(JointState, topic, self.on_message, QOS_DATA, raw=True)
         self.params_sub = node.create_subscription(
             String, f'{base}/params', self.on_params, QOS_LATCHED
@@ -406,7 +411,9 @@ class _Input:
     def poll(self):
         """Hand on the held samples once there is a theory, or after waiting too long."""
         if self._held and (
-            self.theory_known or time.monotonic() - self._held_since > _THEORY_WAIT_S
+            self._releasing
+            or self.theory_known
+            or time.monotonic() - self._held_since > _THEORY_WAIT_S
         ):
             self._release()
 
@@ -542,20 +549,45 @@ class _Input:
             return
         if fresh:
             self._make_publishers()
-        if self._held is not None and not self.theory_known:
-            if not self._held:
-                self._held_since = time.monotonic()
-            if len(self._held) < _REPLAY_MAX:
+        if self._held is not None:
+            if self._releasing:
+                # behind the held samples, in stamp order; each message hands on more held
+                # samples than it adds, so the backlog drains while the input goes on
+                self._held.append((t_ns, pos))
+                self._drain(_RELEASE_PER_MESSAGE)
+                return
+            if not self.theory_known:
+                if not self._held:
+                    self._held_since = time.monotonic()
+                if len(self._held) < _REPLAY_MAX:
+                    self._held.append((t_ns, pos))
+                    return
+            self._release()
+            if self._held is not None:
                 self._held.append((t_ns, pos))
                 return
-            self._release()
         pipe.process_sample(t_ns, pos)
 
-    def _release(self):
-        """Hand the held samples to the pipeline; from now on no sample is held."""
-        held, self._held = self._held, None
-        for t_ns, pos in held:
-            self.pipe.process_sample(t_ns, pos)
+    def _release(self, limit=_RELEASE_PER_CALL):
+        """Start handing the held samples to the pipeline, ``limit`` now and the rest in
+        later calls (:meth:`poll`, each message), so that a long hold (10 s at 1 kHz) never
+        stalls the executor; once drained no sample is held again."""
+        self._releasing = True
+        self._drain(limit)
+
+    def _drain(self, limit):
+        held = self._held
+        process = self.pipe.process_sample
+        for _ in range(min(limit, len(held))):
+            t_ns, pos = held.popleft()
+            process(t_ns, pos)
+        if not held:
+            self._held = None
+
+    def release_all(self):
+        """Hand on every held sample now (the node's final summaries, a closing estimator)."""
+        if self._held:
+            self._release(len(self._held))
 
     def summaries(self, limits, now_ns=None, stale_s=math.inf):
         """``{status name: dict}`` of every channel (see the module's key list), the window
@@ -772,6 +804,11 @@ class ErrorEstimatorNode(Node):
         for inp in self._inputs.values():
             out.update(inp.summaries(self._limits, stale_s=self._stale_s))
         return out
+
+    def release_held(self):
+        """Hand on now every sample held for a theory (before the final summaries of a run)."""
+        for inp in self._inputs.values():
+            inp.release_all()
 
     def health(self):
         """``{label: dict}``: the last ``<instrument>/input`` status of every input's
