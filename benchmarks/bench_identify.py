@@ -6,8 +6,10 @@ rad^2) on stamps with +-10% jitter. Each row is timed against ``scipy.signal.wel
 same window in the same run (the baseline: the model-free spectrum a user would otherwise
 compute; segments of 4096 samples), best of the rounds for the baseline, one fit for ours
 (a fit is deterministic and long). Also one exact log-likelihood and one with its gradient
-(K = 2), the unit of the optimizer's work, and a refit of the next window (another seed)
-warm-started from the first one's identification (``start=``, the node's periodic refits).
+(K = 2), the unit of the optimizer's work, by the project's kernel (``_kernels.c``) and, for
+reference, by celerite2's own kernels on the same window, and a refit of the next window
+(another seed) warm-started from the first one's identification (``start=``, which adds one
+start to a cold search).
 Wall time and CPU time (``time.process_time``) both: on a shared machine the wall time
 measures the load, the CPU time the work; the ratios are CPU against CPU.
 
@@ -77,20 +79,21 @@ def main(argv=None):
         x = idf._pack([0.03, 0.01], [0.1, 0.15], [0.8, 1.6], 1e-6)
         ll_s = best(lambda: lik.value(x), args.rounds)
         grad_s = best(lambda: lik.value_and_grad(x), args.rounds)
+        c2_s = best(lambda: lik._celerite2_value_and_grad(x), args.rounds)
         ident, fit_w, fit_c = timed(lambda t=t, y=y: idf.identify_roll(t, y))
         t2, y2 = window(rate, seed=2)
         _, warm_w, warm_c = timed(lambda: idf.identify_roll(t2, y2, start=ident))
         periods = ', '.join(f'{c.period_s:.3f}' for c in ident.components)
-        rows.append((rate, t.size, welch_s, ll_s, grad_s, fit_w, fit_c, warm_w, warm_c,
+        rows.append((rate, t.size, welch_s, ll_s, grad_s, c2_s, fit_w, fit_c, warm_w, warm_c,
                      ident.K, periods, ident.thinned_by))
     print('| rate | samples | welch CPU (ms) | log L CPU (ms) | log L + gradient CPU (ms) | '
-          'fit wall / CPU (s) | fit CPU / welch CPU | warm refit wall / CPU (s) | K | '
-          'periods (s) | search on every m-th |')
-    print('|---|---|---|---|---|---|---|---|---|---|---|')
-    for rate, n, w, ll, g, fw, fc, ww, wc, K, per, m in rows:
+          'same by celerite2 (ms) | fit wall / CPU (s) | fit CPU / welch CPU | '
+          'warm refit wall / CPU (s) | K | periods (s) | search on every m-th |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|')
+    for rate, n, w, ll, g, c2, fw, fc, ww, wc, K, per, m in rows:
         print(f'| {rate:g} Hz | {n} | {w * 1e3:.2f} | {ll * 1e3:.2f} | {g * 1e3:.2f} | '
-              f'{fw:.2f} / {fc:.2f} | {fc / w:.0f} | {ww:.2f} / {wc:.2f} | {K} | {per} | '
-              f'{m} |')
+              f'{c2 * 1e3:.2f} | {fw:.2f} / {fc:.2f} | {fc / w:.0f} | {ww:.2f} / {wc:.2f} | '
+              f'{K} | {per} | {m} |')
     print(f'\nos.cpu_count() = {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}')
 
 

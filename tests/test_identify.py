@@ -84,6 +84,48 @@ def test_celerite_agrees_with_a_kalman_filter_on_the_core_discretization():
         assert g[j] == pytest.approx(num, rel=1e-5, abs=1e-4)
 
 
+def test_compiled_likelihood_and_gradient_against_celerite2_and_differences():
+    """The fit's kernel (``_kernels.celerite_loglike``) against celerite2: the value to
+    1e-12 relative (the same recursion, summed in another order), the gradient against
+    celerite2's reverse mode for K = 1, 2 (1e-8 relative to the gradient's scale: both are
+    exact, and differ by rounding), and against central differences of the value for K = 3
+    (which celerite2's wheels have no reverse mode for): step 1e-5, truncation ~1e-10 x the
+    third derivative, rounding ~1e-16 |log L| / 1e-5 ~ 1e-7; bound 1e-6 of the scale."""
+    rng = np.random.default_rng(8)
+    t, y = _record([ROLL_A, ROLL_B], 300.0, 12)
+    y = y + rng.normal(0.0, 0.01, y.size)
+    lik = idf._Likelihood(t, y)
+    for comps in (([0.03], [0.1], [0.8]), ([0.02, 0.012], [0.12, 0.2], [0.75, 1.7]),
+                  ([0.02, 0.01, 0.003], [0.12, 0.2, 0.4], [0.75, 1.7, 2.6])):
+        x = idf._pack(*comps, 1e-4)
+        ll, g = lik.value_and_grad(x)
+        assert lik.value(x) == ll
+        ref = lik._celerite2_value(x)
+        assert ll == pytest.approx(ref, rel=1e-12)
+        assert ll == pytest.approx(idf.log_likelihood(t, y, *comps, 1e-4), rel=1e-12)
+        scale = max(np.max(np.abs(g)), 1.0)
+        if len(comps[0]) <= 2:
+            ll2, g2 = lik._celerite2_value_and_grad(x)
+            assert ll2 == pytest.approx(ll, rel=1e-12)
+            assert np.max(np.abs(g - g2)) < 1e-8 * scale, (g, g2)
+        h = 1e-5
+        num = np.empty(x.size)
+        for j in range(x.size):
+            e = np.zeros(x.size)
+            e[j] = h
+            num[j] = (lik.value(x + e) - lik.value(x - e)) / (2 * h)
+        assert np.max(np.abs(g - num)) < 1e-6 * scale, (g, num)
+    # not positive definite (a negative variance): -inf and a nan gradient, not an error
+    D, mu, lam = (np.array([-0.03]), np.array([0.1]), np.array([0.8]))
+    assert idf._kernels.celerite_loglike(lik.t, lik.y, D, mu, lam, 0.0, None, None) == -np.inf
+    grad = np.empty(4)
+    work = np.empty(lik.N * 12)           # N (J^2 + 3J + 2), J = 2
+    assert idf._kernels.celerite_loglike(lik.t, lik.y, D, mu, lam, 0.0, work, grad) == -np.inf
+    assert np.all(np.isnan(grad))
+    with pytest.raises(ValueError, match='work'):
+        idf._kernels.celerite_loglike(lik.t, lik.y, D, mu, lam, 0.0, work[:5], grad)
+
+
 def test_integral_of_the_squared_correlation():
     from scipy.integrate import quad
 

@@ -13,6 +13,9 @@
  *    the last samples of one or two signals (the sampled path's interpolation stencil),
  *    optionally with the compass's product stage: the forcing theta'' gamma integrated
  *    by parts from this step's outputs, J[k], which is one more input of the next step.
+ * 3. The exact Gaussian log-likelihood of a roll record under K angle-form components and
+ *    its gradient (celerite's recursion and its reverse mode), the hot path of the roll
+ *    identification (gyro_nodes.core.identify, whose module notes say why it is here).
  *
  * Determinism: every output is a fixed sequence of IEEE operations on the state carried
  * between calls, independent of N, of the alignment of the buffers and of the machine's
@@ -724,16 +727,288 @@ static PyObject *py_tables(PyObject *self, PyObject *noargs)
     return Py_BuildValue("ddNN", zr, zv, xs, fs);
 }
 
+/* ------------------------------------------------------------------------------------ */
+/* Exact Gaussian log-likelihood of a sum of angle-form components and its gradient    */
+/* ------------------------------------------------------------------------------------ */
+/*
+ * The celerite factorization (Foreman-Mackey et al. 2017; celerite2's "factor" and
+ * "solve_lower") of K(t_n, t_m) = sum_i e^{-mu_i |t_n - t_m|} (D_i cos lam_i (t_n - t_m) +
+ * b_i sin lam_i |t_n - t_m|), b_i = D_i mu_i / lam_i, plus a white noise on the diagonal,
+ * with J = 2K semiseparable columns
+ *
+ *     U[n] = (D cos + b sin, D sin - b cos)(lam t_n),  V[n] = (cos, sin)(lam t_n),
+ *     c = (mu, mu),  a[n] = noise + sum_i D_i,
+ *
+ *     S[n] = P[n] (S[n-1] + d[n-1] W[n-1] W[n-1]') P[n],  P[n] = diag(e^{-c (t_n - t_n-1)}),
+ *     s = S[n] U[n],  d[n] = a[n] - U[n]'s,  W[n] = (V[n] - s) / d[n],
+ *     F[n] = P[n] (F[n-1] + W[n-1] z[n-1]),  z[n] = y[n] - U[n]'F[n],
+ *
+ *     log L = -1/2 sum z^2/d - 1/2 sum log d - N/2 log(2 pi),
+ *
+ * and its gradient in (log D_i, log mu_i, log lam_i, log noise) by reverse mode through
+ * the same recursion (Foreman-Mackey 2018, "Scalable backpropagation for Gaussian
+ * processes using celerite"), written out for these coefficients, in O(N J^2). The
+ * forward pass stores S, V, F, W, d, z of every sample (N (J^2 + 3J + 2) doubles, a
+ * caller's buffer); the value alone needs none of it.
+ */
+#define CEL_JMAX 16
+
+typedef struct {
+    Py_ssize_t N;
+    int K, J;
+    const double *t, *y, *D, *mu, *lam;
+    double noise;
+    double *S, *V, *F, *W, *d, *z; /* storage of the forward pass, or NULL */
+} cel_t;
+
+static inline void cel_uv(const cel_t *c, Py_ssize_t n, const double *b, double *U, double *V)
+{
+    for (int i = 0; i < c->K; i++) {
+        double ph = c->lam[i] * c->t[n];
+        double co = cos(ph), si = sin(ph);
+        V[2 * i] = co;
+        V[2 * i + 1] = si;
+        U[2 * i] = c->D[i] * co + b[i] * si;
+        U[2 * i + 1] = c->D[i] * si - b[i] * co;
+    }
+}
+
+/* Forward pass: returns log L, or -inf where the matrix is not positive definite. */
+static double cel_forward(const cel_t *c)
+{
+    const int J = c->J, K = c->K;
+    double S[CEL_JMAX * CEL_JMAX], F[CEL_JMAX], U[CEL_JMAX], V[CEL_JMAX], W[CEL_JMAX];
+    double s[CEL_JMAX], p[CEL_JMAX], b[CEL_JMAX / 2];
+    double a = c->noise, sum_q = 0.0, sum_logd = 0.0, dprev = 0.0, zprev = 0.0;
+    for (int i = 0; i < K; i++) {
+        a += c->D[i];
+        b[i] = c->D[i] * c->mu[i] / c->lam[i];
+    }
+    memset(S, 0, sizeof(S));
+    memset(F, 0, sizeof(F));
+    memset(W, 0, sizeof(W));
+    for (Py_ssize_t n = 0; n < c->N; n++) {
+        cel_uv(c, n, b, U, V);
+        if (n) {
+            double dt = c->t[n] - c->t[n - 1];
+            for (int i = 0; i < K; i++)
+                p[2 * i] = p[2 * i + 1] = exp(-c->mu[i] * dt);
+            for (int j = 0; j < J; j++) {
+                F[j] = p[j] * (F[j] + W[j] * zprev);
+                for (int k = j; k < J; k++) {
+                    double m = p[j] * (S[j * J + k] + dprev * W[j] * W[k]) * p[k];
+                    S[j * J + k] = m;
+                    S[k * J + j] = m;
+                }
+            }
+        }
+        double dn = a, zn = c->y[n];
+        for (int j = 0; j < J; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < J; k++)
+                acc += S[j * J + k] * U[k];
+            s[j] = acc;
+            dn -= U[j] * acc;
+            zn -= U[j] * F[j];
+        }
+        if (!(dn > 0.0) || !isfinite(dn))
+            return -INFINITY;
+        for (int j = 0; j < J; j++)
+            W[j] = (V[j] - s[j]) / dn;
+        if (c->S != NULL) {
+            memcpy(c->S + n * J * J, S, sizeof(double) * J * J);
+            memcpy(c->V + n * J, V, sizeof(double) * J);
+            memcpy(c->F + n * J, F, sizeof(double) * J);
+            memcpy(c->W + n * J, W, sizeof(double) * J);
+            c->d[n] = dn;
+            c->z[n] = zn;
+        }
+        sum_q += zn * zn / dn;
+        sum_logd += log(dn);
+        dprev = dn;
+        zprev = zn;
+    }
+    return -0.5 * sum_q - 0.5 * sum_logd - 0.5 * (double)c->N * log(2.0 * M_PI);
+}
+
+/* Reverse pass over the stored forward pass: grad (3K + 1) in the log-parameters. */
+static void cel_reverse(const cel_t *c, double *grad)
+{
+    const int J = c->J, K = c->K;
+    double gS[CEL_JMAX * CEL_JMAX], gF[CEL_JMAX], bS[CEL_JMAX * CEL_JMAX], bF[CEL_JMAX];
+    double U[CEL_JMAX], bU[CEL_JMAX], bW[CEL_JMAX], bs[CEL_JMAX], s[CEL_JMAX];
+    double p[CEL_JMAX], b[CEL_JMAX / 2];
+    double gD[CEL_JMAX / 2], gb[CEL_JMAX / 2], gc[CEL_JMAX / 2], gl[CEL_JMAX / 2];
+    double ga = 0.0;
+    for (int i = 0; i < K; i++) {
+        b[i] = c->D[i] * c->mu[i] / c->lam[i];
+        gD[i] = gb[i] = gc[i] = gl[i] = 0.0;
+    }
+    memset(gS, 0, sizeof(gS));
+    memset(gF, 0, sizeof(gF));
+    for (Py_ssize_t n = c->N - 1; n >= 0; n--) {
+        const double *S = c->S + n * J * J, *V = c->V + n * J, *F = c->F + n * J;
+        const double *W = c->W + n * J;
+        const double dn = c->d[n], zn = c->z[n], tn = c->t[n];
+        for (int i = 0; i < K; i++) {
+            double co = V[2 * i], si = V[2 * i + 1];
+            U[2 * i] = c->D[i] * co + b[i] * si;
+            U[2 * i + 1] = c->D[i] * si - b[i] * co;
+        }
+        /* z[n], d[n], W[n] feed the loss and the step n + 1 (through gF, gS) */
+        double bz = -zn / dn, bd = 0.5 * zn * zn / (dn * dn) - 0.5 / dn, wbw = 0.0;
+        for (int j = 0; j < J; j++) {
+            double gw = 0.0;
+            for (int k = 0; k < J; k++)
+                gw += gS[j * J + k] * W[k];
+            bz += W[j] * gF[j];
+            bd += W[j] * gw;
+            bW[j] = zn * gF[j] + 2.0 * dn * gw;
+        }
+        for (int j = 0; j < J; j++)
+            wbw += W[j] * bW[j];
+        bd -= wbw / dn;                           /* W = (V - s) / d */
+        for (int j = 0; j < J; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < J; k++)
+                acc += S[j * J + k] * U[k];
+            s[j] = acc;
+            bs[j] = -bW[j] / dn - bd * U[j];      /* d = a - U's */
+        }
+        ga += bd;
+        for (int j = 0; j < J; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < J; k++)
+                acc += S[j * J + k] * bs[k];
+            bU[j] = -bd * s[j] + acc - bz * F[j]; /* z = y - U'F */
+            bF[j] = gF[j] - bz * U[j];
+            for (int k = 0; k < J; k++)
+                bS[j * J + k] = gS[j * J + k] + 0.5 * (bs[j] * U[k] + U[j] * bs[k]);
+        }
+        /* U and V in the parameters */
+        for (int i = 0; i < K; i++) {
+            double co = V[2 * i], si = V[2 * i + 1], u0 = bU[2 * i], u1 = bU[2 * i + 1];
+            double v0 = bW[2 * i] / dn, v1 = bW[2 * i + 1] / dn;   /* bV = bW / d */
+            gD[i] += u0 * co + u1 * si;
+            gb[i] += u0 * si - u1 * co;
+            gl[i] += tn * (u0 * (b[i] * co - c->D[i] * si) + u1 * (c->D[i] * co + b[i] * si)
+                           - v0 * si + v1 * co);
+        }
+        if (n == 0)
+            break;
+        /* S[n] = P M P, F[n] = P X: the decay's parameters, and the adjoints of step n-1 */
+        double dt = tn - c->t[n - 1];
+        for (int i = 0; i < K; i++)
+            p[2 * i] = p[2 * i + 1] = exp(-c->mu[i] * dt);
+        for (int j = 0; j < J; j++) {
+            double acc = bF[j] * F[j];
+            for (int k = 0; k < J; k++)
+                acc += 2.0 * bS[j * J + k] * S[j * J + k];
+            gc[j / 2] -= dt * acc;
+            gF[j] = p[j] * bF[j];
+            for (int k = 0; k < J; k++)
+                gS[j * J + k] = p[j] * bS[j * J + k] * p[k];
+        }
+    }
+    for (int i = 0; i < K; i++) {
+        double D = c->D[i], mu = c->mu[i], lam = c->lam[i];
+        grad[3 * i] = (ga + gD[i] + gb[i] * mu / lam) * D;
+        grad[3 * i + 1] = (gc[i] + gb[i] * D / lam) * mu;
+        grad[3 * i + 2] = (gl[i] - gb[i] * D * mu / (lam * lam)) * lam;
+    }
+    grad[3 * K] = ga * c->noise;
+}
+
+PyDoc_STRVAR(celerite_doc,
+"celerite_loglike(t, y, D, mu, lam, noise, work, grad) -> log L\n--\n\n"
+"Exact Gaussian log-likelihood of y (N) at increasing stamps t (N) under the sum of K\n"
+"angle-form components (D, mu, lam: K each, K <= 8) plus a white noise of variance noise,\n"
+"by the celerite recursion in O(N K^2); -inf where the covariance is not positive\n"
+"definite. With grad (a writable float64 buffer of 3K + 1) and work (writable, N (J^2 +\n"
+"3J + 2) float64, J = 2K), also the gradient in (log D_i, log mu_i, log lam_i, ...,\n"
+"log noise) by reverse mode (nan where log L is -inf); work and grad None: the value.");
+
+static PyObject *py_celerite(PyObject *self, PyObject *args)
+{
+    PyObject *ot, *oy, *oD, *omu, *olam, *owork, *ograd;
+    double noise;
+    buf_t bt = {0}, by = {0}, bD = {0}, bmu = {0}, blam = {0}, bwork = {0}, bgrad = {0};
+    PyObject *result = NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOdOO", &ot, &oy, &oD, &omu, &olam, &noise, &owork,
+                          &ograd))
+        return NULL;
+    if (take(ot, &bt, 0, sizeof(double), 0, "t") < 0 ||
+        take(oD, &bD, 0, sizeof(double), 0, "D") < 0)
+        goto done;
+    cel_t c;
+    c.N = bt.view.len / (Py_ssize_t)sizeof(double);
+    c.K = (int)(bD.view.len / (Py_ssize_t)sizeof(double));
+    c.J = 2 * c.K;
+    if (c.K < 1 || c.J > CEL_JMAX) {
+        PyErr_Format(PyExc_ValueError, "celerite_loglike: 1 to %d components, got %d",
+                     CEL_JMAX / 2, c.K);
+        goto done;
+    }
+    if (take(oy, &by, c.N, sizeof(double), 0, "y") < 0 ||
+        take(omu, &bmu, c.K, sizeof(double), 0, "mu") < 0 ||
+        take(olam, &blam, c.K, sizeof(double), 0, "lam") < 0)
+        goto done;
+    c.t = DBL(bt);
+    c.y = DBL(by);
+    c.D = DBL(bD);
+    c.mu = DBL(bmu);
+    c.lam = DBL(blam);
+    c.noise = noise;
+    c.S = c.V = c.F = c.W = c.d = c.z = NULL;
+    int want_grad = ograd != Py_None;
+    if (want_grad) {
+        Py_ssize_t J = c.J;
+        if (take(ograd, &bgrad, 3 * c.K + 1, sizeof(double), 1, "grad") < 0 ||
+            take(owork, &bwork, c.N * (J * J + 3 * J + 2), sizeof(double), 1, "work") < 0)
+            goto done;
+        double *w = DBL(bwork);
+        c.S = w;
+        c.V = c.S + c.N * J * J;
+        c.F = c.V + c.N * J;
+        c.W = c.F + c.N * J;
+        c.d = c.W + c.N * J;
+        c.z = c.d + c.N;
+    }
+    double ll;
+    Py_BEGIN_ALLOW_THREADS
+    ll = c.N ? cel_forward(&c) : 0.0;
+    if (want_grad) {
+        if (isfinite(ll) && c.N)
+            cel_reverse(&c, DBL(bgrad));
+        else
+            for (int j = 0; j < 3 * c.K + 1; j++)
+                DBL(bgrad)[j] = NAN;
+    }
+    Py_END_ALLOW_THREADS
+    result = PyFloat_FromDouble(ll);
+done:
+    release(&bt);
+    release(&by);
+    release(&bD);
+    release(&bmu);
+    release(&blam);
+    release(&bwork);
+    release(&bgrad);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"run", py_run, METH_VARARGS, run_doc},
     {"normals", py_normals, METH_VARARGS, normals_doc},
     {"ziggurat_tables", py_tables, METH_NOARGS, tables_doc},
+    {"celerite_loglike", py_celerite, METH_VARARGS, celerite_doc},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_kernels",
-    "Compiled inner loops of the simulations; see gyro_nodes.core.kernel.", -1, methods,
+    "Compiled inner loops of the simulations (gyro_nodes.core.kernel) and of the roll "
+    "identification's likelihood (gyro_nodes.core.identify).", -1, methods,
 };
 
 PyMODINIT_FUNC PyInit__kernels(void)

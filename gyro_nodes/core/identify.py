@@ -32,8 +32,8 @@ and counted, and not used.
 
 Optimization. Parameters are the logarithms of ``D_i, mu_i, lam_i`` and of ``sigma_n^2``
 (positive by construction, ``lam_i > 0`` so every component is underdamped, ``Q > 1/2``). The
-gradient of the log-likelihood is exact, by celerite2's reverse-mode kernels
-(``celerite2.backprop``) and the chain rule through the terms' coefficients, so that
+gradient of the log-likelihood is exact, by reverse mode through the celerite recursion
+(``celerite_loglike`` in ``_kernels.c``, for any number of components), so that
 ``scipy.optimize.minimize`` (L-BFGS-B) takes few evaluations. Starting values come from the
 peaks of the Welch spectrum (of each segment, interpolated onto its median step for this
 purpose only), the fit with one component less plus a new one at the largest peak it leaves,
@@ -41,9 +41,10 @@ and perturbations of these. Long records are first fitted on every ``m``-th samp
 likelihood of that thinned record: no approximation, only less information; ``m`` keeps the
 thinned Nyquist frequency at least 4 times above every Welch peak's ``lam`` plus three
 half-widths, :func:`_thinning`), ``K`` is chosen there, and the chosen fit is then refined on
-all samples by Newton's method with the Hessian of the exact gradient (:func:`_refine`,
-L-BFGS-B where that does not apply). The fit runs with one BLAS thread (``threadpoolctl``):
-the optimizer's BLAS calls are on a few elements, and on several threads they spin.
+all samples by Newton's method, preconditioned by the Hessian of the exact gradient
+(:func:`_refine`, L-BFGS-B where that does not apply). The fit runs with one BLAS thread
+(``threadpoolctl``): the optimizer's BLAS calls are on a few elements, and on several
+threads they spin.
 A previous identification can be given as one more start (``start=``, a node's refits).
 
 Uncertainty. The covariance of the log-parameters is the inverse of the observed
@@ -58,10 +59,22 @@ large-``T`` variance of a sample variance of the fitted correlated process,
 ``Var[s^2] ~ (2/T) Int K^2 dtau``, not from an independent-sample formula); no oscillatory
 component (white noise chosen by BIC, or every component's ``lam`` not significantly above 0).
 
-Why some of it is written here: the reverse-mode chain rule from celerite2's matrices to the
-roll parameters is specific to this parametrization; the Kalman-filter likelihood
-(:func:`kalman_log_likelihood`) is a deliberately independent, slow reference on the core's
-own exact discretization, used to cross-check celerite2.
+Why some of it is written here. The likelihood and its gradient, the fit's hot path, are
+the project's own compiled kernel (``_kernels.c``: celerite's factorization and solve, the
+same recursion as celerite2's ``driver``, and its reverse mode, Foreman-Mackey 2018, written
+out for these coefficients, the ``cos``/``sin`` of the phases computed inside). celerite2's
+wheels compile their reverse-mode kernels (``celerite2.backprop``) for at most four
+semiseparable columns, two components; beyond, the gradient took ``p + 1`` likelihoods by
+forward differences. And through numpy, building celerite2's matrices costs more than the
+recursion: for a 20-minute window at 100 Hz (K = 2, 120 000 samples) one log-likelihood took
+22 ms and with its gradient 125 ms by celerite2, 13 ms and 30 ms by the kernel (measured,
+``benchmarks/bench_identify.py``). The kernel is tested against celerite2's likelihood to
+1e-12, its gradient against celerite2's reverse mode (K <= 2) and against central
+differences (K = 3), and celerite2 itself against a Kalman filter
+(:func:`kalman_log_likelihood`, a deliberately independent, slow reference on the core's own
+exact discretization). celerite2's own kernels stay as the reference
+(``_Likelihood._celerite2_value``, ``_celerite2_value_and_grad``) and in
+:func:`log_likelihood`.
 """
 
 import math
@@ -69,6 +82,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import _kernels
 from .errors import ParameterError
 
 __all__ = ['IdentificationRefused', 'Record', 'ComponentEstimate', 'Identification',
@@ -288,7 +302,35 @@ class _Likelihood:
         self.y = np.ascontiguousarray(y, dtype=float)
         self.N = self.t.size
         self.calls = 0
+        self._buf = None
 
+    def _work(self, K):
+        J = 2 * K
+        size = self.N * (J * J + 3 * J + 2)
+        if self._buf is None or self._buf.size < size:
+            self._buf = np.empty(size)
+        return self._buf
+
+    def value(self, x):
+        """Log-likelihood at log-parameters ``x`` (``-inf`` where not positive definite)."""
+        D, mu, lam, noise = _unpack_c(x)
+        self.calls += 1
+        return _kernels.celerite_loglike(self.t, self.y, D, mu, lam, noise, None, None)
+
+    def value_and_grad(self, x):
+        """``(log L, d log L / dx)``; ``(-inf, nan)`` where not positive definite.
+
+        Exact, by the reverse mode of the celerite recursion in ``_kernels.c`` (module
+        notes), for any number of components.
+        """
+        D, mu, lam, noise = _unpack_c(x)
+        self.calls += 1
+        grad = np.empty(3 * D.size + 1)
+        ll = _kernels.celerite_loglike(self.t, self.y, D, mu, lam, noise, self._work(D.size),
+                                       grad)
+        return ll, grad
+
+    # -- the reference: celerite2's own kernels (tests cross-check the compiled kernel) --
     def _matrices(self, D, mu, lam, noise):
         N, K = self.N, D.size
         c = np.repeat(mu, 2)
@@ -304,12 +346,11 @@ class _Likelihood:
         V[:, 1::2] = si
         return c, a, U, V, co, si, b
 
-    def value(self, x):
-        """Log-likelihood at log-parameters ``x`` (``-inf`` where not positive definite)."""
+    def _celerite2_value(self, x):
+        """Log-likelihood by celerite2's ``driver`` (the reference of :meth:`value`)."""
         from celerite2 import driver
 
         D, mu, lam, noise = _unpack(x)
-        self.calls += 1
         c, a, U, V, *_ = self._matrices(D, mu, lam, noise)
         try:
             d, W = driver.factor(self.t, c, a, U, V, np.empty(self.N), np.empty_like(V))
@@ -322,35 +363,12 @@ class _Likelihood:
         return float(-0.5 * np.dot(z, z / d) - 0.5 * np.sum(np.log(d))
                      - 0.5 * self.N * math.log(2.0 * math.pi))
 
-    def value_and_grad(self, x):
-        """``(log L, d log L / dx)``; ``(-inf, nan)`` where not positive definite.
-
-        Exact (reverse mode) for up to two components. celerite2's wheels compile its
-        reverse-mode kernels for at most four semiseparable columns (two components); beyond,
-        its generic-size path was measured 35x slower than a value, so the gradient is then
-        taken by forward differences of values (``p`` more of them, step 1e-6: the truncation
-        and rounding errors, about 1e-6 N and 1e-10 |log L|, are far below the stopping
-        tolerance).
-        """
-        x = np.asarray(x, dtype=float)
-        if x.size > 7:
-            ll = self.value(x)
-            if not math.isfinite(ll):
-                return ll, np.full(x.size, np.nan)
-            g = np.empty(x.size)
-            h = 1e-6
-            for j in range(x.size):
-                e = np.zeros(x.size)
-                e[j] = h
-                g[j] = (self.value(x + e) - ll) / h
-            return ll, g
-        return self._exact_value_and_grad(x)
-
-    def _exact_value_and_grad(self, x):
+    def _celerite2_value_and_grad(self, x):
+        """``(log L, gradient)`` by celerite2's reverse-mode kernels (``celerite2.backprop``,
+        compiled for at most two components): the reference of :meth:`value_and_grad`."""
         from celerite2 import backprop as bp
 
         D, mu, lam, noise = _unpack(x)
-        self.calls += 1
         N, K = self.N, D.size
         J = 2 * K
         t = self.t
@@ -402,6 +420,14 @@ def _unpack(x):
     x = np.asarray(x, dtype=float)
     e = np.exp(x)
     return e[0:-1:3], e[1:-1:3], e[2:-1:3], float(e[-1])
+
+
+def _unpack_c(x):
+    """:func:`_unpack` as contiguous arrays (the compiled kernel's arguments)."""
+    x = np.asarray(x, dtype=float)
+    e = np.exp(x)
+    return (np.ascontiguousarray(e[0:-1:3]), np.ascontiguousarray(e[1:-1:3]),
+            np.ascontiguousarray(e[2:-1:3]), float(e[-1]))
 
 
 def _pack(D, mu, lam, noise):
@@ -849,10 +875,13 @@ def _starts(K, peaks, prev, var, T, rng, spectrum=(None, None), dt=1.0):
 def _fit_K(K, lik, record, peaks, prev, var, rng, spectrum, warm=None):
     """Best of several starts on ``lik``: each for a few iterations, the best to the end.
 
-    Up to two components the gradient is exact and every start is tried; beyond, each
-    gradient costs ``p`` likelihoods, so only the starts nested on the fit with one
-    component less are tried, and the iterations are capped (the likelihood of a nested
-    start is never below that fit's).
+    Up to two components every start is tried; beyond, only the starts nested on the fit
+    with one component less are tried (the likelihood of a nested start is never below
+    that fit's), each for fewer iterations. The best start then goes to convergence
+    (L-BFGS-B's tolerances, at most 200 iterations) for every ``K``; when each gradient
+    beyond two components cost ``p + 1`` likelihoods that was capped at 60 iterations,
+    which left the measured tank record's K = 3 and 4 unconverged (0.86 below the optimum
+    in log L for K = 4).
     """
     bounds = _bounds(K, record, var)
     starts = _starts(K, peaks, prev, var, record.duration_s, rng, spectrum,
@@ -864,43 +893,67 @@ def _fit_K(K, lik, record, peaks, prev, var, rng, spectrum, warm=None):
     tries = [_optimize(lik, x0, bounds, maxiter=20 if K > 2 else 30, gtol=1e-5)
              for _, x0 in starts]
     x = max(tries, key=lambda r: r[1])[0]
-    x, ll, ok = _optimize(lik, x, bounds, maxiter=60 if K > 2 else 200)
+    x, ll, ok = _optimize(lik, x, bounds, maxiter=200)
     return _Fit(K, x, ll, ok)
 
 
 def _refine(lik, x0, bounds, decrement=1e-6, max_steps=40):
     """Newton's method on all samples from the thinned search's optimum, or None.
 
-    The Hessian is taken once, at the start, by central differences of the exact gradient
-    (``2 p`` gradients, the same as the observed information); the steps that follow
-    update it by BFGS from the exact gradients' differences (one gradient a step,
-    superlinear: the update learns the curvature along the way, e.g. the noise variance of
-    a nearly noise-free record, whose log-likelihood flattens as it decreases). It stops
-    when the Newton decrement ``g' A^-1 g`` (``A`` the current negative Hessian), the
-    squared distance to the optimum in units of the standard errors, is below
-    ``decrement`` (1e-6: within 1e-3 standard errors). A noise variance with less than
+    The thinned search ends near the optimum, so the start needs only a preconditioner:
+    the Hessian at the start by forward differences of the exact gradient (``p``
+    gradients; the observed information of the result is taken afresh at the optimum, by
+    central differences, in :func:`_finish`). The steps that follow update it by BFGS
+    from the exact gradients' differences (one gradient a step, superlinear: the update
+    learns the curvature along the way). It stops when the Newton decrement ``g' A^-1 g``
+    (``A`` the current negative Hessian), the squared distance to the optimum in units of
+    the standard errors, is below ``decrement`` (1e-6: within 1e-3 standard errors).
+
+    The noise variance. The noise of a noise-free record has its optimum at its lower
+    bound, where L-BFGS-B holds it; its log-likelihood flattens exponentially in
+    ``log sigma_n^2`` on the way, so that Newton's steps would walk there by less than 1
+    in the log a step (twenty steps and gradients from a search's estimate, measured). So
+    where the gradient at the start lowers the noise, the bound is tried first (one
+    gradient): if the likelihood there is not lower and its derivative in the noise still
+    points down (the bound's optimality condition), the noise is held there and the others
+    refined; the condition is checked again at the end (else None). A noise that the search
+    left at its bound is held there the same way. A noise with less than
     unit information at the start is held, as in the observed information of the result,
-    and one that a step takes below its lower bound is held there (as L-BFGS-B would).
-    Only with the exact gradient (``p <= 7``, two components); None (the caller falls back
-    to L-BFGS-B) for more components, for a parameter at its bound, where the Hessian is
-    not negative definite, where a step would leave the bounds or lower the likelihood, or
-    after ``max_steps`` steps.
+    and one that a step takes to within 1e-3 of its lower bound is held there.
+
+    A step that lowers the likelihood (the quadratic model overshoots: a BFGS update from a
+    long first step) is halved, up to three times. None (the caller falls back to
+    L-BFGS-B) for a parameter other than the noise at its bound, where the Hessian is not
+    negative definite, where a step would leave the bounds, where three halvings still
+    lower the likelihood, or after ``max_steps`` steps.
     """
-    if x0.size > 7:
-        return None
     lo = np.array([b[0] for b in bounds])
     hi = np.array([b[1] for b in bounds])
     x = np.clip(np.asarray(x0, dtype=float), lo, hi)
-    if np.any((x - lo < 1e-3) | (hi - x < 1e-3)):
+    near = (x - lo < 1e-3) | (hi - x < 1e-3)
+    at_bound = bool(x[-1] - lo[-1] < 1e-3)     # the search held the noise at its bound
+    near[-1] = near[-1] and not at_bound
+    if np.any(near):
         return None
+    if at_bound:
+        x[-1] = lo[-1]
     ll, g = lik.value_and_grad(x)
     if not (math.isfinite(ll) and np.all(np.isfinite(g))):
         return None
-    A = -_hessian(lik, x)
+    free = np.ones(x.size, dtype=bool)
+    free[-1] = not at_bound
+    if not at_bound and g[-1] < 0.0:
+        xt = x.copy()
+        xt[-1] = lo[-1]
+        llt, gt = lik.value_and_grad(xt)
+        if math.isfinite(llt) and np.all(np.isfinite(gt)) and llt > ll - 1e-9 and gt[-1] <= 0:
+            x, ll, g = xt, llt, gt
+            free[-1] = False
+            at_bound = True
+    A = -_hessian(lik, x, g0=g, skip=~free)
     # the noise of a (nearly) noise-free record, with less than unit information, is held
     # where it is, as the observed information does (_finish)
-    free = np.ones(x.size, dtype=bool)
-    free[-1] = A[-1, -1] >= 1.0
+    free[-1] = free[-1] and A[-1, -1] >= 1.0
     A = A[np.ix_(free, free)]
     for _ in range(max_steps):
         try:
@@ -911,20 +964,28 @@ def _refine(lik, x0, bounds, decrement=1e-6, max_steps=40):
         if not dec >= 0.0:
             return None
         if dec < decrement:
+            if at_bound and g[-1] > 0.0:      # the noise's bound is no longer optimal
+                return None
             return x, ll, True
-        xn = x.copy()
-        xn[free] += step_f
-        if free[-1] and xn[-1] - lo[-1] < 1e-3:
-            # the noise of a noise-free record walks to its lower bound, where L-BFGS-B
-            # would hold it too: held there, the others go on
-            xn[-1] = lo[-1]
+        for shrink in (1.0, 0.5, 0.25, 0.125):     # backtracking: halve a step that fails
+            xn = x.copy()
+            xn[free] += shrink * step_f
+            bound_now = bool(free[-1] and xn[-1] - lo[-1] < 1e-3)
+            if bound_now:
+                # the noise of a noise-free record walks to its lower bound, where
+                # L-BFGS-B would hold it too: held there, the others go on
+                xn[-1] = lo[-1]
+            if np.any((xn - lo < 0.0) | (hi - xn < 1e-3)):
+                return None
+            lln, gn = lik.value_and_grad(xn)
+            if math.isfinite(lln) and np.all(np.isfinite(gn)) and lln > ll - 1e-9:
+                break
+        else:
+            return None
+        if bound_now:
             free[-1] = False
+            at_bound = True
             A = A[:-1, :-1]
-        if np.any((xn - lo < 0.0) | (hi - xn < 1e-3)):
-            return None
-        lln, gn = lik.value_and_grad(xn)
-        if not (math.isfinite(lln) and np.all(np.isfinite(gn)) and lln > ll - 1e-9):
-            return None
         sv, yv = (xn - x)[free], g[free] - gn[free]
         sy = float(sv @ yv)
         if sy > 0.0:                 # BFGS update of the negative Hessian
@@ -940,29 +1001,26 @@ def _log_ci(value, se):
     return (value * math.exp(-e), value * math.exp(e))
 
 
-def _hessian(lik, x, h=1e-4):
-    """Hessian of the log-likelihood: central differences of the exact gradient (up to two
-    components), else second differences of values."""
+def _hessian(lik, x, h=1e-4, g0=None, skip=None):
+    """Hessian of the log-likelihood from the exact gradient: central differences (``2 p``
+    gradients), or forward differences from the gradient ``g0`` at ``x`` (``p``).
+
+    ``skip`` (a boolean mask): parameters whose row and column are not computed (zero),
+    those held at a bound.
+    """
     p = x.size
-    if p > 7:
-        h = 2e-3
-        f0 = lik.value(x)
-        H = np.empty((p, p))
-        E = np.eye(p) * h
-        for i in range(p):
-            H[i, i] = (lik.value(x + E[i]) - 2.0 * f0 + lik.value(x - E[i])) / h**2
-            for j in range(i):
-                H[i, j] = H[j, i] = (lik.value(x + E[i] + E[j]) - lik.value(x + E[i] - E[j])
-                                     - lik.value(x - E[i] + E[j])
-                                     + lik.value(x - E[i] - E[j])) / (4.0 * h * h)
-        return H
-    H = np.empty((p, p))
-    for j in range(p):
+    skip = np.zeros(p, dtype=bool) if skip is None else np.asarray(skip, dtype=bool)
+    H = np.zeros((p, p))
+    for j in np.flatnonzero(~skip):
         e = np.zeros(p)
         e[j] = h
         _, gp = lik.value_and_grad(x + e)
-        _, gm = lik.value_and_grad(x - e)
-        H[:, j] = (gp - gm) / (2.0 * h)
+        if g0 is None:
+            _, gm = lik.value_and_grad(x - e)
+            H[:, j] = (gp - gm) / (2.0 * h)
+        else:
+            H[:, j] = (gp - g0) / h
+    H[skip, :] = 0.0
     return 0.5 * (H + H.T)
 
 
@@ -1099,6 +1157,12 @@ def _identify(t_s, theta, rate, max_components, gap_factor, min_periods, seed,
         else:
             x, ll, ok = refined
         fit = _Fit(fit.K, x, ll, ok)
+    elif not fit.converged and full_path is False:
+        # L-BFGS-B stopped short (its iterations, on a flat ridge of many components):
+        # Newton's method from there, kept where it ends higher
+        refined = _refine(lik_full, fit.x, _bounds(fit.K, record, var))
+        if refined is not None and refined[1] >= fit.ll:
+            fit = _Fit(fit.K, *refined)
     return _finish(record, lik_full, fit, tuple(rows), min_periods, base_details, m,
                    max_variance_ratio)
 
@@ -1123,11 +1187,11 @@ def _finish(record, lik, fit, criterion, min_periods, details, thinned_by=1,
     for i in range(K):
         names += [f'log_variance_{i}', f'log_mu_{i}', f'log_lam_{i}']
     names.append('log_noise_variance')
-    H = _hessian(lik, x)
     bounds = _bounds(K, record, float(np.mean(record.y**2)))
     # a parameter at its bound (the noise of a noise-free record) is held fixed there
     free = np.array([not (x[j] - b[0] < 1e-3 or b[1] - x[j] < 1e-3)
                      for j, b in enumerate(bounds)])
+    H = _hessian(lik, x, skip=~free)
     # the noise of a (nearly) noise-free record: its log has less than unit information
     # (its interval would span more than a factor e^4), so it is held where it is
     if -H[-1, -1] < 1.0:
