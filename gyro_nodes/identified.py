@@ -38,7 +38,7 @@ from .core.identify import ComponentEstimate, Identification
 from .core.roll import RollProcess
 
 __all__ = ['identified_json', 'IdentifiedRoll', 'parse_identified', 'PREDICTED_FIELDS',
-           'add_predicted', 'predicted_level']
+           'add_predicted', 'predicted_level', 'ship_of', 'applies_to']
 
 _NAN = float('nan')
 
@@ -177,6 +177,43 @@ def parse_identified(text):
         stationarity=dict(info.get('stationarity', {})),
         thinned_by=int(info.get('thinned_by', 1)), notes=tuple(info.get('notes', ())))
     return IdentifiedRoll(ident, int(rec.get('epoch', 0)), rec)
+
+
+def ship_of(name):
+    """The namespace of a resolved topic or node name (``'/roitenberg/roll/identified'`` and
+    ``'/roitenberg/gyrostabilizer'`` -> ``'/roitenberg'``; ``'/roll/identified'`` -> ``''``)."""
+    name = '/' + name.strip('/')
+    if name.endswith('/roll/identified'):
+        name = name[:-len('/roll/identified')]
+    else:
+        name = name.rsplit('/', 1)[0]
+    return name.rstrip('/')
+
+
+def applies_to(topic, instrument_nodes):
+    """The instrument nodes whose roll an identification on ``topic`` describes.
+
+    An identification describes the roll of its ship: the instruments in the namespace of
+    ``topic`` (``/roitenberg/roll/identified`` -> the instruments ``/roitenberg/*``), so that
+    an estimator over two ships does not predict one ship's instruments under the other's
+    sea. Where no instrument is in that namespace (a topic remapped elsewhere, an
+    identifier outside the ship's namespace) it describes every instrument.
+
+    Parameters
+    ----------
+    topic : str
+        The resolved topic of the identified roll.
+    instrument_nodes : iterable of str
+        Fully qualified instrument node names.
+
+    Returns
+    -------
+    set of str
+    """
+    nodes = set(instrument_nodes)
+    ns = ship_of(topic)
+    mine = {n for n in nodes if ship_of(n) == ns}
+    return mine or nodes
 
 
 def _num(x):

@@ -360,9 +360,9 @@ def replay_theory(ships, summaries):
                 if not name.startswith(label + '/'):
                     continue
                 ch = name[len(label) + 1:]
-                row = {'theory_source': source, 'predicted_std': None,
+                row = {'theory_source': d.get('theory_source') or source, 'predicted_std': None,
                        'predicted_std_ci95_low': None, 'predicted_std_ci95_high': None}
-                if pred is not None and ch in pred[model]:
+                if pred is not None and ch in pred.get(model, {}):
                     p = pred[model][ch]
                     row.update(predicted_std=p['std'], predicted_std_ci95_low=p['std_ci95_low'],
                                predicted_std_ci95_high=p['std_ci95_high'])

@@ -21,7 +21,12 @@ Roll parameters (for the theory and the instruments' initial state): the bag's
 ``<ns>/roll/params`` when recorded (each record starts a new stream, as in the nodes); else
 ``--roll KEY=VALUE`` and the roll keys of ``--param-file`` (the section of
 ``<ns>/roll_generator``, e.g. ``/**``), with the step from ``rate_hz`` or from the first two
-stamps.
+stamps. A bag of an onboard run holds the ``roll/identified`` records its estimator
+received: by default the replay takes the theory from them, each from its log time on, as
+the live estimator did (:mod:`gyro_nodes.replay_identified`); ``--reidentify`` ignores
+them. A ship with neither ``roll/params`` nor ``roll/identified`` (nor ``--roll``) is
+identified from its own samples (:func:`gyro_nodes.identify_cli.identify_ship`). The output
+says where each ship's theory came from.
 
 Instrument and estimator parameters (:mod:`gyro_nodes.replay_params`): the bag's
 ``<ns>/<model>/params`` and ``/error_estimator/params`` records (what the live nodes
@@ -67,6 +72,7 @@ from .pipeline import (
     roll_info_json,
     spectrum_node_params,
 )
+from .replay_identified import load_recorded, origin, refresh_predictions
 from .replay_params import bag_records, estimator_plan, instrument_plan
 
 __all__ = ['ParamFile', 'ReplayResult', 'BadRecordError', 'replay_bag', 'write_roll_bag',
@@ -216,6 +222,9 @@ class ReplayResult:
         of changes replayed.
     stopped : str or None
         The signal that stopped the replay early (``'SIGTERM'``), None if it ran to the end.
+    theory_origin : dict
+        Ship namespace (``'/'`` for none) -> where its theory came from
+        (:func:`gyro_nodes.replay_identified.origin`).
     """
 
     summaries: dict
@@ -228,6 +237,7 @@ class ReplayResult:
     theory: dict = None     # '<ns>/<model>/<channel>' -> theory_source, predicted_std, ...
     params: dict = field(default_factory=dict)
     stopped: str = None
+    theory_origin: dict = None  # ship namespace -> replay_identified.origin()
 
 
 def _label(ns, model):
@@ -323,7 +333,7 @@ def _rows(payloads):
 
 def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=None,
                roll=None, publish_hz=None, copy_input=False, chunk_s=1.0, block=65536,
-               progress=None, split=None, stop=None):
+               progress=None, split=None, stop=None, reidentify=False):
     """Replay the roll of ``bag`` through the instruments and the estimator into ``out``.
 
     Parameters
@@ -362,6 +372,10 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
     stop : gyro_nodes.stop.StopSignals, optional
         When it is requested, the replay ends after the block in progress and ``out`` is
         finished with what was replayed (``ReplayResult.stopped``).
+    reidentify : bool
+        Ignore the bag's ``roll/identified`` records (by default the theory of the ships
+        they describe: :mod:`gyro_nodes.replay_identified`) and identify the roll of a ship
+        without ``roll/params`` from its samples.
 
     Returns
     -------
@@ -440,10 +454,13 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                     mv = {k: v[k] for k in MODELS[model].PARAMS}
                     ship.changes[model].append((after, _make(model, mv), v))
                     est_changes[label].append((at, _values_change(ship, model, mv)))
+            ships[topic] = ship
+        recorded = {} if reidentify else load_recorded(reader, types, ships.values())
+        for ship in ships.values():
             if ship.params_topic is None:
                 _roll_without_params(reader, ship, params, roll,
-                                     axis or next(iter(ship.axes.values()), 'x'))
-            ships[topic] = ship
+                                     axis or next(iter(ship.axes.values()), 'x'),
+                                     identify=ship.ns not in recorded)
         by_params = {s.params_topic: s for s in ships.values() if s.params_topic}
         settings = dict(est_p)
         for after, values in est_plan.changes:
@@ -482,6 +499,7 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
 
             state['changes'] = est_changes
             state['taken'] = {}
+            state['recorded'], state['predictions'] = recorded, {}
 
             def flush():
                 _flush(ships, estimator, output, state, period_ns, copy_input,
@@ -517,6 +535,8 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                         output.add(topic, [log_time], [data])
                     _apply_roll_params(ship, data)
             flush()
+            if recorded:       # the final statistics: every recorded identification
+                refresh_predictions(ships.values(), recorded, None, state['predictions'])
             if state['last_t'] is not None and state['last_pub'] != state['last_t']:
                 _publish(estimator, output, state['last_t'])
             output.flush()
@@ -536,7 +556,9 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
     return ReplayResult(summaries, instruments, state['count'], dict(output.written),
                         time.perf_counter() - wall0, roll_s, os.fspath(writer.path),
                         replay_theory(ships, summaries), params=described,
-                        stopped=stop.name if stop is not None and stop.requested else None)
+                        stopped=stop.name if stop is not None and stop.requested else None,
+                        theory_origin={s.ns or '/': origin(s, recorded, reidentify)
+                                       for s in ships.values()})
 
 
 
@@ -621,9 +643,10 @@ def _qos_of(reader, topic, default=None):
     return default or _QOS_DATA
 
 
-def _roll_without_params(reader, ship, params, roll, axis='x'):
+def _roll_without_params(reader, ship, params, roll, axis='x', identify=True):
     """Roll law and step of a ship whose bag has no roll/params (CLI, parameter file), else
-    the roll identified from the ship's own samples (:func:`identify_cli.identify_ship`)."""
+    the roll identified from the ship's own samples (:func:`identify_cli.identify_ship`) if
+    ``identify`` (not when the bag's ``roll/identified`` records give the theory)."""
     section = params.params_for(f'{ship.ns}/roll_generator')
     given = {k: v for k, v in section.items() if k in _ROLL_PARAM_KEYS + ('rate_hz',)}
     if section.get('form') == 'spectrum':     # the node's spectrum_* arrays
@@ -634,6 +657,8 @@ def _roll_without_params(reader, ship, params, roll, axis='x'):
     given.update(roll or {})
     rate_hz = given.pop('rate_hz', None)
     if not any(k in given for k in _ROLL_PARAM_KEYS):
+        if not identify:
+            return
         from .identify_cli import identify_ship
 
         info = identify_ship(reader, ship, axis)   # None (refused): no theory
@@ -791,6 +816,8 @@ def _flush(ships, estimator, output, state, period_ns, copy_input, decode, encod
             if k > o[3]:
                 _feed(estimator, state, o[0], o[1], o[2], o[3], k)
                 o[3] = k
+        if state.get('recorded'):
+            refresh_predictions(ships.values(), state['recorded'], p, state['predictions'])
         _publish(estimator, output, p)
         state['last_pub'] = p
         state['next_pub'] = p + period_ns
@@ -949,6 +976,10 @@ def configure(p):
     add_roll_arguments(p, 'roll parameter for a bag without roll/params: form, variance, mu, '
                        'lam or nu, amplitude, omega, phase, noise_variance (lists a,b,... for '
                        'spectrum), rate_hz')
+    p.add_argument('--reidentify', action='store_true',
+                   help="ignore the bag's roll/identified records (an onboard run's "
+                   'identifications, used by default) and identify the roll from the samples '
+                   'where the bag has no roll/params')
     p.add_argument('--publish-hz', type=float, metavar='HZ', help='rate of /diagnostics and '
                    "the statistics topics on the roll time (default: the estimator's, 1)")
     p.add_argument('--copy-input', action='store_true',
@@ -986,6 +1017,7 @@ def _table(result):
     lines = ['  '.join(h.ljust(w) for h, w in zip(head, widths))]
     lines.append('-' * len(lines[0]))
     lines += ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines += ['', 'theory:'] + _origin_lines(result.theory_origin or {})
     lines += ['', 'parameters (start values; from the bag, the parameter file or the defaults):']
     lines += _params_lines(result.params)
     speed = result.roll_s / result.seconds if result.seconds > 0 else math.inf
@@ -993,6 +1025,32 @@ def _table(result):
               f'{result.seconds:.2f} s ({speed:.0f} x real time); wrote '
               f'{sum(result.written.values())} messages to {result.out}']
     return '\n'.join(lines)
+
+
+def _origin_lines(origins):
+    """One line per ship: where its theory came from."""
+    lines = []
+    for ns, o in origins.items():
+        src = o['source']
+        if src == 'recorded identification':
+            t = o.get('fit_stamp_ns')
+            when = '-' if t is None else f'{t * 1e-9:.3f} s'
+            text = (f'recorded identification ({o["topic"]}, {o["records"]} record(s), in force '
+                    f'at the end: fit {o["seq"]}, K = {o["K"]}, fitted at {when}, window '
+                    f'to {o["window_t_end_ns"] * 1e-9:.3f} s)')
+            if o['rejected']:
+                text += f'; {o["rejected"]} record(s) refused'
+            if o['declared']:
+                text += '; the roll is declared: the prediction is shown beside its theory'
+        elif src == "replay's identification":
+            text = (f"replay's own identification of the recorded samples (K = {o['K']}, "
+                    f'{o["samples"]} samples over {o["span_s"]:.0f} s)')
+        elif src == 'declared':
+            text = 'declared roll (roll/params or --roll)'
+        else:
+            text = 'none (no roll/params, no roll/identified, not identified)'
+        lines.append(f'  {ns}  {text}')
+    return lines
 
 
 def _params_lines(params):
@@ -1038,7 +1096,8 @@ def run(args):
                                 models=args.models, param_file=args.param_file,
                                 roll=_key_values(args.roll, '--roll', args.roll_file),
                                 publish_hz=args.publish_hz, copy_input=args.copy_input,
-                                chunk_s=args.chunk_s, split=split, stop=stop)
+                                chunk_s=args.chunk_s, split=split, stop=stop,
+                                reidentify=args.reidentify)
     except BadRecordError as exc:
         print(f'gyro-errors: {args.bag}: {exc}; replay stopped (what was written to '
               f'{args.out} before it is a complete bag)', file=sys.stderr)
@@ -1049,6 +1108,7 @@ def run(args):
         doc = {'summaries': summaries, 'instruments': result.instruments,
                'roll_messages': result.roll_messages, 'written': result.written,
                'seconds': result.seconds, 'roll_s': result.roll_s, 'out': result.out,
+               'theory_origin': result.theory_origin,
                'params': {node: {'values': {k: _jsonable(v) for k, v in d['values'].items()},
                                  'sources': d['sources'], 'changes': d['changes']}
                           for node, d in result.params.items()}}

@@ -8,12 +8,19 @@ prediction costs a few Lyapunov solutions per log-parameter (seconds for the com
 which the executor must not wait for. The rows land in each input's
 ``pipe.predicted``; :func:`gyro_nodes.identified.add_predicted` puts them into the
 summaries.
+
+An identification applies to the instruments of its ship
+(:func:`gyro_nodes.identified.applies_to`: those in the namespace of the topic, else
+every one). Every message received is recorded, as received, into the estimator's bag
+(``bag_path``) at the node clock of its arrival, so that ``gyro-errors replay`` of the
+bag takes the same identifications from the same time on
+(:mod:`gyro_nodes.replay_identified`).
 """
 
 from std_msgs.msg import String
 
 from gyro_nodes.core.roll_window import predict_job
-from gyro_nodes.identified import parse_identified
+from gyro_nodes.identified import applies_to, parse_identified
 from gyro_nodes.pipeline import is_given
 
 from ._common import QOS_LATCHED
@@ -46,6 +53,7 @@ class IdentifiedFollower:
 
     def _on_msg(self, msg):
         self.received += 1
+        self._record(msg)
         try:
             ident = parse_identified(msg.data)
         except (ValueError, KeyError, TypeError) as e:
@@ -54,6 +62,18 @@ class IdentifiedFollower:
             return
         self.current = ident
         self.poll()
+
+    def _record(self, msg):
+        """Write the message into the node's bag (a refused one too: the replay refuses it
+        the same way), at the node clock of its arrival."""
+        bag = self.node._bag
+        if bag is None:
+            return
+        from msgs_util import serialize_message
+
+        name = self.sub.topic_name
+        bag.topic(name, 'std_msgs/msg/String', QOS_LATCHED)
+        bag.write(name, serialize_message(msg))
 
     def _key(self, inp):
         pipe = inp.pipe
@@ -67,7 +87,11 @@ class IdentifiedFollower:
         if self.current is None or self._worker.busy:
             return
         jobs, keys = {}, {}
-        for inp in self.node.inputs.values():
+        inputs = list(self.node.inputs.values())
+        ours = applies_to(self.sub.topic_name, (inp.instrument_node for inp in inputs))
+        for inp in inputs:
+            if inp.instrument_node not in ours:
+                continue
             key = self._key(inp)
             if key is not None and self._done_keys.get(inp.label) != key:
                 jobs[inp.label] = (key[1], dict(key[2]))

@@ -17,6 +17,16 @@ the theory, the paper's printed value where there is one, and their ratio; a sec
 instruments' input statuses (``<instrument>/input`` on ``/diagnostics``: samples received,
 processed, rejected by reason, missed, restarts).
 
+With ``--identify`` the demo runs the onboard case beside the declared one: a
+``roll_identifier`` in ``roitenberg/`` identifies Roitenberg's roll from the
+``roitenberg/roll/imu`` samples (:func:`identifier_params`: the window and the refit period
+fitted to the run's duration) and the estimator follows its ``roitenberg/roll/identified``;
+the table gains the identified prediction of every Roitenberg channel (``predicted std``
+with its 95 % interval) beside the declared theory, so that the onboard forecast can be
+compared with the exact one and with the measured std. (Rivkin's roll is rate-only: it has
+no angle to identify, and an identification describes the instruments of its own ship
+alone.) The run waits, after the roll, for the last refit and its predictions.
+
 ``config/demo.yaml`` holds the same parameters for the separate executables.
 
 This module imports rclpy only when the demo runs.
@@ -35,6 +45,8 @@ __all__ = [
     'PAPER_ROWS',
     'DEFAULT_DURATION_S',
     'DEFAULT_RATE_HZ',
+    'identifier_params',
+    'IDENTIFIER_NAMESPACE',
 ]
 
 DEFAULT_DURATION_S = 3600.0
@@ -94,6 +106,20 @@ ROITENBERG_ROLL = {'form': 'angle', 'variance': 0.03, 'mu': 0.1, 'nu': 0.8, 'lam
 #: can be replayed (``gyro-errors replay``, ``bag_player``).
 RECORDED_ROLLS = ['rivkin/roll/imu:sensor_msgs/msg/Imu', 'roitenberg/roll/imu:sensor_msgs/msg/Imu']
 
+#: The ship whose roll ``--identify`` identifies (the one with an angle to identify).
+IDENTIFIER_NAMESPACE = 'roitenberg'
+
+
+def identifier_params(duration_s):
+    """The roll identifier's ``window_s`` and ``refit_s`` for a run of ``duration_s``.
+
+    The window is the node's default (1200 s) or the whole run if shorter; a refit every
+    0.49 window, so that the last refit falls before the end of the roll and its window
+    holds most of the last ``window_s`` (two refits for a run of one window).
+    """
+    window_s = min(1200.0, float(duration_s))
+    return {'window_s': window_s, 'refit_s': 0.49 * window_s}
+
 
 def demo_specs(
     rate_hz=DEFAULT_RATE_HZ,
@@ -102,12 +128,15 @@ def demo_specs(
     realtime=False,
     out=None,
     bag_params=None,
+    identify=False,
 ):
     """The demo's nodes as :class:`gyro_nodes.nodes.suite.NodeSpec` (the ones of demo.yaml).
 
     With ``out``, the error estimator records into that bag (its ``bag_path``): its inputs,
     the rolls' parameters, its statistics and diagnostics, and the rolls themselves;
-    ``bag_params`` adds estimator parameters (``bag_max_duration_s``...).
+    ``bag_params`` adds estimator parameters (``bag_max_duration_s``...). With ``identify``,
+    a ``roll_identifier`` in :data:`IDENTIFIER_NAMESPACE` (:func:`identifier_params`) and the
+    estimator following its ``roll/identified``.
     """
     from .suite import NodeSpec
 
@@ -122,6 +151,11 @@ def demo_specs(
 
     gen = {'rate_hz': float(rate_hz), 'realtime': bool(realtime), 'duration_s': float(duration_s)}
     sim = {} if realtime else {'use_sim_time': True}
+    onboard, follow = [], {}
+    if identify:
+        ident = {**identifier_params(duration_s), **sim}
+        onboard = [NodeSpec('roll_identifier', namespace=IDENTIFIER_NAMESPACE, params=ident)]
+        follow = {'identified_topic': f'{IDENTIFIER_NAMESPACE}/roll/identified'}
     return [
         NodeSpec(
             'roll_generator', namespace='rivkin', params={**RIVKIN_ROLL, **gen, 'seed': int(seed)}
@@ -155,8 +189,10 @@ def demo_specs(
                 'settle_s': SETTLE_S,
                 **sim,
                 **record,
+                **follow,
             },
         ),
+        *onboard,
     ]
 
 
@@ -201,6 +237,13 @@ def configure(parser):
         action='store_true',
         help='run the roll in real time (wall clock) instead of as fast as '
         'possible on simulated time',
+    )
+    parser.add_argument(
+        '--identify',
+        action='store_true',
+        help='the onboard case too: a roll_identifier identifies the roitenberg roll from its '
+        'samples, and the table shows its predicted std with the 95%% interval beside the '
+        'declared theory',
     )
 
 
@@ -302,8 +345,8 @@ def _fmt(x, digits=4):
     return f'{x:.{digits}g}'
 
 
-def _table(summaries):
-    """Lines of the result table."""
+def _table(summaries, predicted=False):
+    """Lines of the result table (``predicted``: with the identified roll's columns)."""
     rows = []
     for name, d in summaries.items():
         std = d['std']
@@ -337,6 +380,13 @@ def _table(summaries):
                 _fmt(d['theory_mean']),
             ]
         )
+        if predicted:
+            pci = '-'
+            if not math.isnan(d.get('predicted_std_ci95_low', math.nan)):
+                pci = (
+                    f'[{_fmt(d["predicted_std_ci95_low"])}, {_fmt(d["predicted_std_ci95_high"])}]'
+                )
+            rows[-1] += [d.get('theory_source') or '-', _fmt(d.get('predicted_std')), pci]
     head = [
         'channel',
         'samples',
@@ -352,12 +402,44 @@ def _table(summaries):
         'mean 95% CI',
         'theory mean',
     ]
+    if predicted:
+        head += ['theory source', 'predicted std', 'predicted 95% CI']
     widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
     line = '  '.join(h.ljust(w) for h, w in zip(head, widths))
     out = [line, '-' * len(line)]
     out += ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
     notes = [f'paper: {n}: {src}' for n, (_, src) in PAPER.items()]
+    if predicted:
+        notes.append(
+            'predicted: under the roll identified onboard from the samples '
+            "(roll_identifier; 95% interval by the delta method on the fit's covariance)"
+        )
     return out + [''] + notes
+
+
+def _wait_identified(suite, est, timeout_s=300.0):
+    """Spin until the identifier's last refit is done and the estimator holds the
+    predictions under it; returns the identifier's status line."""
+    ident = suite.identifiers[0]
+    follower = est._identified
+
+    def settled():
+        if ident.fit_running:
+            return False
+        if ident.identified_count == 0:
+            return True  # refused (or no fit): nothing to wait for
+        cur = follower.current
+        if cur is None or cur.seq != ident.identified_count or follower._worker.busy:
+            return False
+        return all(
+            follower._done_keys.get(inp.label) == follower._key(inp)
+            for inp in est.inputs.values()
+            if inp.instrument_node.startswith(f'/{IDENTIFIER_NAMESPACE}/')
+        )
+
+    suite.spin_until(settled, timeout_s)
+    name, level, message, _, _ = ident.status()
+    return f'{name}: {_LEVEL_NAMES.get(level, "?")}: {message}'
 
 
 def _final_health(suite, est, timeout_s=5.0):
@@ -432,6 +514,8 @@ def run_demo(args):
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ParameterError('rate', args.rate, 'must be a finite number > 0')
     bag_params = split_params(args) if args.out else {}
+    identify = bool(getattr(args, 'identify', False))
+    identified = None
     with StopSignals() as stop:
         context = Context()
         rclpy.init(context=context, args=[], signal_handler_options=SignalHandlerOptions.NO)
@@ -441,7 +525,13 @@ def run_demo(args):
         try:
             suite = InProcessSuite(
                 demo_specs(
-                    args.rate, args.seed, args.duration, args.realtime, args.out, bag_params
+                    args.rate,
+                    args.seed,
+                    args.duration,
+                    args.realtime,
+                    args.out,
+                    bag_params,
+                    identify=identify,
                 ),
                 context,
                 sim_time=not args.realtime,
@@ -464,6 +554,8 @@ def run_demo(args):
             if not stop.requested:
                 suite.run(on_tick=tick)
             progress.show(min(g.published for g in gens) / args.rate, final=True)
+            if identify and not stop.requested:
+                identified = _wait_identified(suite, est)
             est.release_held()
             est.publish_now()
             summaries = est.summaries()
@@ -476,7 +568,9 @@ def run_demo(args):
             rclpy.try_shutdown(context=context)
         # still inside the signal handlers: a stop while the tables or the report are
         # written ends the command with its code, never by the default action
-        print('\n'.join(_table(summaries)))
+        print('\n'.join(_table(summaries, predicted=identify)))
+        if identified is not None:
+            print(f'\nidentified roll: {identified}')
         print('\n' + '\n'.join(health_table(health)))
         if recorded is not None:
             print(f'\nbag: {recorded.path} ({recorded.message_count} messages)')

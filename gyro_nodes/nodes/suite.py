@@ -19,6 +19,7 @@ KINDS = (
     'gyropendulum',
     'gyrocompass',
     'error_estimator',
+    'roll_identifier',
 )
 INSTRUMENTS = KINDS[1:5]
 
@@ -49,6 +50,7 @@ def make_node(spec, context, cli_args=None, **kwargs):
     from .error_estimator import ErrorEstimatorNode
     from .instrument import InstrumentNode
     from .roll_generator import RollGeneratorNode
+    from .roll_identifier import RollIdentifierNode
 
     overrides = [Parameter(k, value=v) for k, v in spec.params.items()]
     common = dict(
@@ -65,6 +67,8 @@ def make_node(spec, context, cli_args=None, **kwargs):
         return InstrumentNode(spec.kind, name, **common)
     if spec.kind == 'error_estimator':
         return ErrorEstimatorNode(name, **common)
+    if spec.kind == 'roll_identifier':
+        return RollIdentifierNode(name, **common)
     raise ValueError(f'kind should be one of {", ".join(KINDS)}, got {spec.kind!r}')
 
 
@@ -155,7 +159,7 @@ class InProcessSuite:
 
     Attributes
     ----------
-    nodes, generators, instruments, estimators : list
+    nodes, generators, instruments, estimators, identifiers : list
     helper : rclpy.node.Node
         A node for timers and recorders of the caller.
     """
@@ -167,6 +171,7 @@ class InProcessSuite:
         from .error_estimator import ErrorEstimatorNode
         from .instrument import InstrumentNode
         from .roll_generator import RollGeneratorNode
+        from .roll_identifier import RollIdentifierNode
 
         self.context = context
         self.executor = executor if executor is not None else EventsExecutor(context=context)
@@ -174,6 +179,7 @@ class InProcessSuite:
         self.generators = [n for n in self.nodes if isinstance(n, RollGeneratorNode)]
         self.instruments = [n for n in self.nodes if isinstance(n, InstrumentNode)]
         self.estimators = [n for n in self.nodes if isinstance(n, ErrorEstimatorNode)]
+        self.identifiers = [n for n in self.nodes if isinstance(n, RollIdentifierNode)]
         self.helper = Node(
             'suite_helper',
             context=context,
