@@ -1,0 +1,305 @@
+"""A bag of an onboard run holds its identifications, and its replay repeats the run's theory.
+
+The onboard case, as on a ship: nobody declares the roll (no ``roll/params``); a
+``roll_identifier`` identifies it from ``roll/imu`` and the error estimator takes the
+theory of a gyrostabilizer from ``roll/identified``, recording the roll, the instrument's
+outputs, the parameter records and every ``roll/identified`` message into its bag. The
+replay of that bag uses the recorded identifications (not a fit of its own) and gives the
+live estimator's final statistics, ``theory_source`` and ``predicted_std`` with its interval
+to 1e-9, with the same counts; ``--reidentify`` fits the roll again. ``gyro-errors demo
+--identify`` shows the identified prediction beside the declared theory.
+"""
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from gyro_nodes.core.roll import RollProcess, sample_roll
+
+# one band of period 2 pi / 1.6 = 3.9 s: the 300 s window holds 76 periods, the first
+# refit (100 s of stamps) 25, above the 20 that an identification needs
+TRUTH = {'variance': 0.02, 'mu': 0.2, 'lam': 1.6}
+RATE_HZ = 10.0
+N = 3000
+T0_NS = 1_700_000_000_000_000_000
+NS = 'onboard'
+
+
+def _param(name, value):
+    from rclpy.parameter import Parameter
+
+    return Parameter(name, value=value)
+
+
+def _compare(live, offline):
+    """Every key of every channel: floats to 1e-9 (relative), the rest equal."""
+    assert live.keys() == offline.keys()
+    for name, d in offline.items():
+        for key, v in d.items():
+            w = live[name][key]
+            if key in ('message', 'good_age_s'):
+                continue  # good_age_s: the live present is aged by the wall clock since
+            if isinstance(v, float) and math.isnan(v):
+                assert math.isnan(w), (name, key, w)
+            elif isinstance(v, float):
+                # the same samples through the same pipelines: a block is summed by a
+                # two-pass formula, a sample by Welford's update; they agree to rounding
+                scale = max(abs(v), d['std']) if 'mean' in key else abs(v)
+                assert abs(v - w) <= 1e-9 * scale, (name, key, v, w)
+            else:
+                assert v == w, (name, key, v, w)
+
+
+@pytest.fixture(scope='module')
+def onboard_bag(tmp_path_factory):
+    """The live run: identifier, gyrostabilizer and recording estimator in one executor,
+    fed the exact generator's roll; returns the bag, the live summaries and counts, and
+    the roll/identified records as published."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import String
+
+    from gyro_nodes.nodes._common import QOS_DATA, QOS_LATCHED, default_executor
+    from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
+    from gyro_nodes.nodes.instrument import InstrumentNode
+    from gyro_nodes.nodes.roll_identifier import RollIdentifierNode
+    from msgs_util.convert import roll_to_imu
+    from ros_helpers import spin_until
+
+    bag = tmp_path_factory.mktemp('onboard') / 'run'
+    context = Context()
+    rclpy.init(context=context, args=[])
+    executor = default_executor(context)
+    try:
+        ident = RollIdentifierNode(
+            context=context,
+            namespace=NS,
+            parameter_overrides=[
+                _param('window_s', 300.0),
+                _param('refit_s', 100.0),
+                _param('max_components', 2),
+            ],
+        )
+        # a non-default instrument parameter, so that the replay must take it from the bag
+        inst = InstrumentNode(
+            'gyrostabilizer',
+            context=context,
+            namespace=NS,
+            parameter_overrides=[_param('H', 40.0)],
+        )
+        est = ErrorEstimatorNode(
+            context=context,
+            namespace=NS,
+            parameter_overrides=[
+                _param('inputs', ['gyrostabilizer/output']),
+                _param('settle_s', 2.0),
+                _param('bag_path', str(bag)),
+                _param('bag_fsync', False),
+                _param('bag_extra_topics', ['roll/imu:sensor_msgs/msg/Imu']),
+            ],
+        )
+        tap = Node('tap', context=context, namespace=NS)
+        for n in (ident, inst, est, tap):
+            executor.add_node(n)
+        pub = tap.create_publisher(Imu, 'roll/imu', QOS_DATA)
+        records = []
+        tap.create_subscription(
+            String, 'roll/identified', lambda m: records.append(m.data), QOS_LATCHED
+        )
+        assert spin_until(
+            executor,
+            lambda: (
+                pub.get_subscription_count() >= 3
+                and est.recording_ready
+                and est.inputs['gyrostabilizer/output'].model
+                and ident._worker.warm.done()
+                and est._identified._worker.warm.done()
+            ),
+            60.0,
+        ), 'no subscribers, or a worker did not start'
+        roll = RollProcess.from_params(form='angle', **TRUTH)
+        t, x = sample_roll(roll, N, 1.0 / RATE_HZ, np.random.default_rng(11))
+        t_ns = T0_NS + np.round(t * 1e9).astype(np.int64)
+        # 200 messages a second of wall time, the executor working off what waits
+        start = time.monotonic()
+        for i in range(N):
+            due = start + i * 0.005
+            executor.spin_once(timeout_sec=0.0)
+            while time.monotonic() < due:
+                executor.spin_once(timeout_sec=max(0.0, due - time.monotonic()))
+            pub.publish(roll_to_imu(int(t_ns[i]), float(x[i, 0]), float(x[i, 1]), 'imu'))
+        inp = est.inputs['gyrostabilizer/output']
+        follower = est._identified
+
+        def settled():  # every sample in, the last refit done and predicted from
+            return (
+                inp.messages == N
+                and inst.counts['received'] == N
+                and not inp.held
+                and not ident.fit_running
+                and ident.identified_count >= 2
+                and follower.current is not None
+                and follower.current.seq == ident.identified_count
+                and not follower._worker.busy
+                and follower._done_keys.get(inp.label) == follower._key(inp)
+                and len(records) >= 1
+                and json.loads(records[-1])['epoch'] == ident.identified_count
+            )
+
+        assert spin_until(executor, settled, 300.0), (ident.status(), inp.messages)
+        est.publish_now()
+        # named as the replay names them: the estimator's labels are relative to its ns
+        live = {f'{NS}/{name}': d for name, d in est.summaries().items()}
+        counts = dict(inst.counts)
+        received = follower.received
+        est.close_bag()
+    finally:
+        executor.shutdown()
+        for n in executor.get_nodes():
+            n.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return {'bag': bag, 'live': live, 'counts': counts, 'records': records,
+            'received': received}
+
+
+@pytest.mark.slow
+def test_the_bag_holds_every_identification_and_decodes_in_rosbags(onboard_bag):
+    from rosbags.rosbag2 import Reader as RosbagsReader
+    from rosbags.typesys import Stores, get_typestore
+
+    live = onboard_bag['live']
+    assert live[f'{NS}/gyrostabilizer/alpha']['theory_source'] == 'identified'
+    store = get_typestore(Stores.ROS2_JAZZY)
+    got = []
+    with RosbagsReader(onboard_bag['bag']) as reader:
+        conns = [c for c in reader.connections if c.topic == f'/{NS}/roll/identified']
+        assert [c.msgtype for c in conns] == ['std_msgs/msg/String']
+        for conn, log_time, raw in reader.messages(connections=conns):
+            got.append((log_time, store.deserialize_cdr(raw, conn.msgtype).data))
+        # every other topic of the bag decodes too (rosbags' strict CDR reader)
+        for conn, _, raw in reader.messages():
+            store.deserialize_cdr(raw, conn.msgtype)
+    # every message the estimator received, as published, in order, with its arrival time
+    assert [text for _, text in got] == onboard_bag['records']
+    assert len(got) == onboard_bag['received'] >= 2
+    times = [t for t, _ in got]
+    assert times == sorted(times)
+    for (t, text) in got:
+        rec = json.loads(text)
+        assert rec['source'] == 'identified'
+        assert t >= rec['window']['t_end_ns'] > rec['window']['t0_ns']  # after its window
+
+
+@pytest.mark.slow
+def test_replay_takes_the_recorded_identifications_and_repeats_the_run(onboard_bag, tmp_path):
+    from gyro_nodes.core.roll_window import predict_job
+    from gyro_nodes.identified import parse_identified
+    from gyro_nodes.replay import replay_bag
+
+    res = replay_bag(onboard_bag['bag'], tmp_path / 'replayed')
+    live = onboard_bag['live']
+    # the parameters from the bag, the instrument as the live one
+    assert res.params[f'/{NS}/gyrostabilizer']['values']['H'] == 40.0
+    assert res.params[f'/{NS}/error_estimator']['sources']['settle_s'] == 'bag'
+    c = res.instruments[f'/{NS}/gyrostabilizer']
+    for key in ('received', 'processed', 'restarts'):
+        assert c[key] == onboard_bag['counts'][key], key
+    _compare(live, res.summaries)
+    last = parse_identified(onboard_bag['records'][-1])
+    origin = res.theory_origin[f'/{NS}']
+    assert origin['source'] == 'recorded identification'
+    assert origin['seq'] == last.seq and origin['records'] == len(onboard_bag['records'])
+    assert origin['fit_stamp_ns'] == last.record['fit']['stamp_ns']
+    assert not origin['declared']
+    given = {k: v for k, v in res.params[f'/{NS}/gyrostabilizer']['values'].items()
+             if k in ('A', 'B', 'H', 'm', 'n', 'a', 'tau1', 'tau2', 'zeta_f')
+             and not (isinstance(v, float) and math.isnan(v))}
+    expected = predict_job(last.identification, {0: ('gyrostabilizer', given)})[0]['channels']
+    for ch in ('alpha', 'beta'):
+        name = f'{NS}/gyrostabilizer/{ch}'
+        d, w = res.summaries[name], live[name]
+        assert d['theory_source'] == w['theory_source'] == 'identified'
+        for key in ('predicted_std', 'predicted_std_ci95_low', 'predicted_std_ci95_high',
+                    'theory_std', 'std_ratio', 'std', 'samples'):
+            assert d[key] == pytest.approx(w[key], rel=1e-9, abs=0), (name, key)
+        assert d['predicted_std'] == pytest.approx(expected[ch]['std'], rel=1e-12)
+        assert d['samples'] == w['samples'] > 0 and d['settling'] == w['settling'] > 0
+        th = res.theory[name]
+        assert th['theory_source'] == 'identified'
+        assert th['predicted_std'] == pytest.approx(w['predicted_std'], rel=1e-12)
+
+
+@pytest.mark.slow
+def test_reidentify_fits_the_roll_again(onboard_bag, tmp_path):
+    from gyro_nodes.replay import replay_bag
+
+    res = replay_bag(onboard_bag['bag'], tmp_path / 'replayed', reidentify=True)
+    origin = res.theory_origin[f'/{NS}']
+    assert origin['source'] == "replay's identification" and origin['reidentified']
+    # the replay's fit takes the whole record (3000 samples), the live one its last window
+    # (the samples up to the last refit): another estimate of the same roll
+    assert origin['samples'] == N
+    live = onboard_bag['live'][f'{NS}/gyrostabilizer/alpha']
+    th = res.theory[f'{NS}/gyrostabilizer/alpha']
+    assert th['theory_source'] == 'identified'
+    assert th['predicted_std'] != pytest.approx(live['predicted_std'], rel=1e-9)
+    # both intervals hold the other's estimate: the same sea, two fits of it
+    assert th['predicted_std_ci95_low'] < live['predicted_std'] < th['predicted_std_ci95_high']
+
+
+@pytest.mark.slow
+def test_replay_command_says_where_the_theory_came_from(onboard_bag, tmp_path, capsys):
+    from gyro_nodes.cli import main
+
+    assert main(['replay', str(onboard_bag['bag']), '--out', str(tmp_path / 'a')]) == 0
+    out = capsys.readouterr().out
+    line = next(s for s in out.splitlines() if s.strip().startswith(f'/{NS} '))
+    assert 'recorded identification' in line and f'/{NS}/roll/identified' in line
+    assert 'fitted at' in line
+    args = ['replay', str(onboard_bag['bag']), '--out', str(tmp_path / 'b'), '--json']
+    assert main(args + ['--reidentify']) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc['theory_origin'][f'/{NS}']['source'] == "replay's identification"
+    assert doc['summaries'][f'{NS}/gyrostabilizer/alpha']['theory_source'] == 'identified'
+
+
+@pytest.mark.slow
+def test_demo_identify_shows_the_identified_prediction_beside_the_theory(tmp_path):
+    from ros_helpers import run_python
+
+    bag = tmp_path / 'demo'
+    # 400 s at 10 Hz: refits at 196 s (25 periods of Roitenberg's 7.85 s roll) and 392 s
+    # (a process of its own: the demo's EventsExecutor needs a real stderr)
+    args = ['demo', '--identify', '--duration', '400', '--rate', '10', '--out', str(bag)]
+    proc = run_python('-m', 'gyro_nodes.cli', *args, timeout=600)
+    # 1: a declared theory outside its interval (not this test's concern)
+    assert proc.returncode in (0, 1), proc.stderr
+    out = proc.stdout
+    lines = out.splitlines()
+    head = lines[0].split()
+    assert 'predicted' in head and 'source' in head
+    rows = {s.split()[0]: s for s in lines[2:] if s.startswith(('rivkin/', 'roitenberg/'))}
+    for name in ('roitenberg/gyrostabilizer/alpha', 'roitenberg/gyropendulum/alpha'):
+        cols = rows[name].split()
+        assert cols[-4] == 'declared'                  # the declared theory stays
+        pred = float(cols[-3])
+        lo, hi = (float(v) for v in ' '.join(cols[-2:]).strip('[]').split(','))
+        assert 0 < lo < pred < hi
+    # an identification describes its own ship: no prediction for Rivkin's tachometer
+    assert rows['rivkin/gyrotachometer/error'].split()[-2:] == ['-', '-']
+    assert 'identified roll: roitenberg/roll_identifier: OK: K = ' in out
+    # the bag holds the identifications; its replay takes them for the roitenberg ship
+    from gyro_nodes.replay import replay_bag
+
+    res = replay_bag(bag, tmp_path / 'replayed')
+    assert res.theory_origin['/roitenberg']['source'] == 'recorded identification'
+    assert res.theory_origin['/roitenberg']['declared']
+    assert res.theory_origin['/rivkin']['source'] == 'declared'
+    d = res.summaries['roitenberg/gyrostabilizer/alpha']
+    assert d['theory_source'] == 'declared' and d['predicted_std'] > 0
+    assert math.isnan(res.summaries['rivkin/gyrotachometer/error']['predicted_std'])
