@@ -1,7 +1,7 @@
 """The gyro_nodes suite as separate processes: two ships, four instruments, the estimator.
 
     ros2 launch gyro_nodes suite.launch.py [namespace:=NS] [rate:=HZ] [bag_path:=DIR]
-        [params_file:=FILE]
+        [params_file:=FILE] [identify:=true]
 
 The nodes are arranged as ``gyro-errors demo`` arranges them (gyro_nodes/nodes/demo.py):
 a roll generator in ``rivkin/`` (Rivkin's rate-form roll) feeding the gyrotachometer, a
@@ -21,6 +21,12 @@ namespace), and then the launch arguments:
     empty, no recording); it must not exist yet.
 ``params_file``
     another parameter file in place of demo.yaml.
+``identify``
+    ``true``: the onboard case too, as ``gyro-errors demo --identify``: a
+    ``roll_identifier`` in ``roitenberg/`` (:data:`IDENTIFIER`) identifies that roll from its
+    samples, and the estimator follows its ``roitenberg/roll/identified`` (the prediction
+    beside the declared theory of the Roitenberg instruments; recorded into the bag).
+    Default ``false``: no identifier, the estimator follows ``roll/identified``.
 
 The launch imports are inside :func:`generate_launch_description`, so that this file can
 be read (its :data:`SUITE`) where launch_ros is not installed.
@@ -42,6 +48,11 @@ SUITE = (
     ('error_estimator', ''),
 )
 
+#: ``(executable, namespace)`` of the roll identifier started by ``identify:=true`` (the
+#: demo's ``--identify``), and the topic the estimator then follows.
+IDENTIFIER = ('roll_identifier', 'roitenberg')
+IDENTIFIED_TOPIC = 'roitenberg/roll/identified'
+
 #: Recorded with the estimator's own topics when ``bag_path`` is set (demo's RECORDED_ROLLS).
 RECORDED_ROLLS = (
     'rivkin/roll/imu:sensor_msgs/msg/Imu',
@@ -54,7 +65,8 @@ def generate_launch_description():
     from ament_index_python.packages import get_package_share_directory
     from launch import LaunchDescription
     from launch.actions import DeclareLaunchArgument, GroupAction
-    from launch.substitutions import LaunchConfiguration
+    from launch.conditions import IfCondition
+    from launch.substitutions import LaunchConfiguration, PythonExpression
     from launch_ros.actions import Node, PushROSNamespace
     from launch_ros.parameter_descriptions import ParameterValue
 
@@ -69,7 +81,11 @@ def generate_launch_description():
                               '(default: no recording)'),
         DeclareLaunchArgument('params_file', default_value=default_params,
                               description='the parameter file of every node'),
+        DeclareLaunchArgument('identify', default_value='false',
+                              description='also run the roll_identifier in roitenberg/ and '
+                              'have the estimator follow its roll/identified'),
     ]
+    identify = LaunchConfiguration('identify')
     params_file = LaunchConfiguration('params_file')
     nodes = []
     for executable, namespace in SUITE:
@@ -80,8 +96,15 @@ def generate_launch_description():
             overrides['bag_path'] = ParameterValue(LaunchConfiguration('bag_path'),
                                                    value_type=str)
             overrides['bag_extra_topics'] = list(RECORDED_ROLLS)
+            overrides['identified_topic'] = PythonExpression(
+                [f"'{IDENTIFIED_TOPIC}' if '", identify, "'.lower() == 'true' "
+                 "else 'roll/identified'"])
         nodes.append(Node(package=PACKAGE, executable=executable, name=executable,
                           namespace=namespace, parameters=[params_file, overrides],
                           output='screen', emulate_tty=True))
+    executable, namespace = IDENTIFIER
+    nodes.append(Node(package=PACKAGE, executable=executable, name=executable,
+                      namespace=namespace, parameters=[params_file],
+                      output='screen', emulate_tty=True, condition=IfCondition(identify)))
     suite = GroupAction([PushROSNamespace(LaunchConfiguration('namespace')), *nodes])
     return LaunchDescription([*args, suite])

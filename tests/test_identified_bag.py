@@ -303,3 +303,21 @@ def test_demo_identify_shows_the_identified_prediction_beside_the_theory(tmp_pat
     d = res.summaries['roitenberg/gyrostabilizer/alpha']
     assert d['theory_source'] == 'declared' and d['predicted_std'] > 0
     assert math.isnan(res.summaries['rivkin/gyrotachometer/error']['predicted_std'])
+
+
+def test_an_identification_describes_the_instruments_of_its_own_ship():
+    from gyro_nodes.identified import applies_to, ship_of
+
+    assert ship_of('/roitenberg/roll/identified') == '/roitenberg'
+    assert ship_of('/roll/identified') == ''
+    assert ship_of('/roitenberg/gyrostabilizer') == '/roitenberg'
+    assert ship_of('/gyrostabilizer') == ''
+    nodes = ['/rivkin/gyrotachometer', '/roitenberg/gyrostabilizer', '/roitenberg/gyrocompass']
+    assert applies_to('/roitenberg/roll/identified', nodes) == set(nodes[1:])
+    assert applies_to('/rivkin/roll/identified', nodes) == {nodes[0]}
+    # no instrument in its namespace (a topic remapped elsewhere): every instrument
+    assert applies_to('/imu_roll/identified', nodes) == set(nodes)
+    assert applies_to('/roll/identified', nodes) == set(nodes)
+    assert applies_to('/roll/identified', ['/gyrostabilizer', '/s/gyrocompass']) == {
+        '/gyrostabilizer'
+    }

@@ -202,7 +202,7 @@ def test_what_the_launch_file_names_is_installed(ament_env):
     share = Path(get_package_share_directory(PACKAGE))
     module = _load_launch_module(share / 'launch' / LAUNCH_FILE)
     assert module.PACKAGE == PACKAGE
-    for executable, _ in module.SUITE:
+    for executable, _ in (*module.SUITE, module.IDENTIFIER):
         assert executable in EXECUTABLES
         path = _ros2run_executable_path(PACKAGE, executable)
         assert path is not None and Path(path).parent == ament_env / 'lib' / PACKAGE
@@ -215,6 +215,15 @@ def test_the_launch_file_arranges_the_nodes_as_the_demo():
     module = _load_launch_module(REPO / 'launch' / LAUNCH_FILE)
     assert list(module.SUITE) == [(s.kind, s.namespace or '') for s in demo.demo_specs()]
     assert list(module.RECORDED_ROLLS) == list(demo.RECORDED_ROLLS)
+    # identify:=true adds what demo --identify adds: the identifier, the topic followed
+    onboard = demo.demo_specs(identify=True)
+    assert [(s.kind, s.namespace or '') for s in onboard[: len(module.SUITE)]] == list(
+        module.SUITE
+    )
+    (extra,) = onboard[len(module.SUITE) :]
+    assert module.IDENTIFIER == (extra.kind, extra.namespace)
+    est = next(s for s in onboard if s.kind == 'error_estimator')
+    assert est.params['identified_topic'] == module.IDENTIFIED_TOPIC
 
 
 @pytest.mark.parametrize('namespace', ['', 'ship1', 'fleet/ship2'])
