@@ -72,8 +72,10 @@ throttled, ``roll_error`` on ``/diagnostics``), and the roll in use is kept.
 Logging (``bag_path``, default ``''``: off). The node records into a rosbag2 (MCAP) bag, with
 :class:`msgs_util.BagWriter`, every topic it consumes (the instrument outputs, as received,
 the ``roll/params`` and ``<instrument>/params`` records it follows, the latter at the log time
-of the output after which it applied them), its own ``error_estimator/params`` records, its
-statistics topics and ``/diagnostics``, as it publishes them, and the topics of
+of the output after which it applied them, the ``roll/identified`` messages of
+``identified_topic`` at the node clock of their arrival), its own
+``error_estimator/params`` records, its statistics topics and ``/diagnostics``, as it
+publishes them, and the topics of
 ``bag_extra_topics`` (``'TOPIC'``, its type and QoS taken from its publisher, or
 ``'TOPIC:pkg/msg/Type'``; e.g. the ``roll/imu`` of the ship, so that the bag can be
 replayed). Log times are the header stamps of stamped messages (roll time),
