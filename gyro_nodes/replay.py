@@ -479,6 +479,10 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
         output = _Output(writer)
         try:
             _write_records(output, reader, ships, plans, est_node)
+            for rec in {r.topic: r for r in recorded.values()}.values():   # as recorded
+                output.topic(rec.topic, _STRING, _qos_of(reader, rec.topic, _QOS_LATCHED))
+                output.add(rec.topic, [t for t, _ in rec.raw], [d for _, d in rec.raw])
+            output.flush()
             if copy_input:
                 for ship in ships.values():
                     output.topic(ship.imu_topic, _IMU, _qos_of(reader, ship.imu_topic))
@@ -1027,6 +1031,12 @@ def _table(result):
     return '\n'.join(lines)
 
 
+def _utc(t_ns):
+    from datetime import datetime, timezone
+
+    return datetime.fromtimestamp(t_ns * 1e-9, timezone.utc).isoformat(timespec='milliseconds')
+
+
 def _origin_lines(origins):
     """One line per ship: where its theory came from."""
     lines = []
@@ -1034,7 +1044,7 @@ def _origin_lines(origins):
         src = o['source']
         if src == 'recorded identification':
             t = o.get('fit_stamp_ns')
-            when = '-' if t is None else f'{t * 1e-9:.3f} s'
+            when = '-' if t is None else f'{_utc(t)} ({t * 1e-9:.3f} s)'
             text = (f'recorded identification ({o["topic"]}, {o["records"]} record(s), in force '
                     f'at the end: fit {o["seq"]}, K = {o["K"]}, fitted at {when}, window '
                     f'to {o["window_t_end_ns"] * 1e-9:.3f} s)')

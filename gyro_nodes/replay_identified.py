@@ -53,12 +53,16 @@ class RecordedIdentifications:
         Why each refused record was refused.
     nodes : set of str
         The instrument nodes the records describe.
+    raw : list
+        ``(log_time_ns, bytes)`` of every record, refused ones too (copied into the
+        replay's output, so that a replay of the replay takes them again).
     """
 
     topic: str
     records: list = field(default_factory=list)
     rejected: list = field(default_factory=list)
     nodes: set = field(default_factory=set)
+    raw: list = field(default_factory=list)
 
     def at(self, t_ns=None):
         """The last record logged at or before ``t_ns`` (None: the last one), or None."""
@@ -105,6 +109,7 @@ def load_recorded(reader, types, ships):
                 continue     # the ship's own namespace is tried first (sorted, applies_to)
             rec = RecordedIdentifications(topic, nodes={n for n in covered if nodes[n] == ns})
             for m in reader.read_raw([topic]):
+                rec.raw.append((int(m.log_time_ns), bytes(m.data)))
                 try:
                     ident = parse_identified(_decode(m.data))
                 except (ValueError, KeyError, TypeError) as e:

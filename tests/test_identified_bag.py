@@ -201,8 +201,12 @@ def test_replay_takes_the_recorded_identifications_and_repeats_the_run(onboard_b
     from gyro_nodes.identified import parse_identified
     from gyro_nodes.replay import replay_bag
 
-    res = replay_bag(onboard_bag['bag'], tmp_path / 'replayed')
+    res = replay_bag(onboard_bag['bag'], tmp_path / 'replayed', copy_input=True)
     live = onboard_bag['live']
+    # the replay's bag holds the records too: a replay of the replay repeats it
+    again = replay_bag(tmp_path / 'replayed', tmp_path / 'again')
+    assert again.theory_origin[f'/{NS}']['source'] == 'recorded identification'
+    _compare(res.summaries, again.summaries)
     # the parameters from the bag, the instrument as the live one
     assert res.params[f'/{NS}/gyrostabilizer']['values']['H'] == 40.0
     assert res.params[f'/{NS}/error_estimator']['sources']['settle_s'] == 'bag'
