@@ -1,7 +1,8 @@
 """The replay's theory from the ``roll/identified`` records of a bag (an onboard run).
 
 The error estimator records every ``roll/identified`` message it receives into its bag, at
-the node clock of its arrival (:mod:`gyro_nodes.nodes._identified`). ``gyro-errors replay``
+its arrival on the samples' stamp axis (the latest stamp it had taken in from the
+instruments the record describes: :mod:`gyro_nodes.nodes._identified`). ``gyro-errors replay``
 of such a bag takes the theory from those records, as the live estimator did, instead of
 identifying the roll again from the recorded samples (which would give another fit, on
 another window, and another ``predicted_std``):
@@ -14,8 +15,9 @@ another window, and another ``predicted_std``):
   declared theory;
 - each record applies from its log time on: at every publication of the replay the
   prediction is that of the last record logged at or before it, for the instrument's
-  parameters at that sample; the final statistics take the last record of the bag (the
-  live estimator had received every recorded message before its bag closed);
+  parameters at that sample (the live estimator shows it a prediction's computation later,
+  in its worker); the final statistics take the last record of the bag (the live
+  estimator had received every recorded message before its bag closed);
 - the prediction is :func:`gyro_nodes.core.roll_window.predict_job`, the function the live
   estimator's worker runs, on the identification parsed from the recorded text, so that
   the replay gives the live ``predicted_std`` and its interval to rounding;

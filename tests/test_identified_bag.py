@@ -184,15 +184,17 @@ def test_the_bag_holds_every_identification_and_decodes_in_rosbags(onboard_bag):
         # every other topic of the bag decodes too (rosbags' strict CDR reader)
         for conn, _, raw in reader.messages():
             store.deserialize_cdr(raw, conn.msgtype)
-    # every message the estimator received, as published, in order, with its arrival time
+    # every message the estimator received, as published, in order, logged at its arrival
+    # on the samples' stamp axis (the latest output stamp the estimator had then)
     assert [text for _, text in got] == onboard_bag['records']
     assert len(got) == onboard_bag['received'] >= 2
     times = [t for t, _ in got]
     assert times == sorted(times)
-    for (t, text) in got:
+    last = T0_NS + int(round((N - 1) / RATE_HZ * 1e9))
+    for t, text in got:
         rec = json.loads(text)
         assert rec['source'] == 'identified'
-        assert t >= rec['window']['t_end_ns'] > rec['window']['t0_ns']  # after its window
+        assert rec['window']['t0_ns'] < t <= last
 
 
 @pytest.mark.slow
@@ -236,6 +238,36 @@ def test_replay_takes_the_recorded_identifications_and_repeats_the_run(onboard_b
         th = res.theory[name]
         assert th['theory_source'] == 'identified'
         assert th['predicted_std'] == pytest.approx(w['predicted_std'], rel=1e-12)
+    # each identification from its log time on: the replay's statistics topic at every
+    # publication carries the prediction of the last record logged at or before it
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray, String
+
+    from gyro_nodes.pipeline import STAT_FIELDS
+    from msgs_util import BagReader
+
+    topic = f'/{NS}/roll/identified'
+    with BagReader(onboard_bag['bag']) as reader:
+        recs = [(m.log_time_ns, parse_identified(deserialize_message(bytes(m.data), String).data))
+                for m in reader.read_raw([topic])]
+    preds = [(t, predict_job(r.identification, {0: ('gyrostabilizer', given)})[0]['channels'])
+             for t, r in recs]
+    k = STAT_FIELDS.index('predicted_std')
+    seen = set()
+    with BagReader(tmp_path / 'replayed') as reader:
+        for m in reader.read_raw([f'/estimator/{NS}/gyrostabilizer/alpha']):
+            p = m.log_time_ns
+            v = deserialize_message(bytes(m.data), Float64MultiArray).data[k]
+            before = [c for t, c in preds if t <= p]
+            if not before:
+                assert math.isnan(v), p
+                seen.add(None)
+                continue
+            i = len(before) - 1
+            assert v == pytest.approx(preds[i][1]['alpha']['std'], rel=1e-12), (p, i)
+            seen.add(i)
+    # publications before the first record, under each record
+    assert seen >= {None, *range(len(preds))}
 
 
 @pytest.mark.slow

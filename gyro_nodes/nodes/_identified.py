@@ -12,8 +12,10 @@ summaries.
 An identification applies to the instruments of its ship
 (:func:`gyro_nodes.identified.applies_to`: those in the namespace of the topic, else
 every one). Every message received is recorded, as received, into the estimator's bag
-(``bag_path``) at the node clock of its arrival, so that ``gyro-errors replay`` of the
-bag takes the same identifications from the same time on
+(``bag_path``) at the time of its arrival on the samples' stamp axis (the latest stamp the
+estimator has taken from the instruments it describes; before any, the end of the fitted
+window; a record that does not parse, the node clock), so that ``gyro-errors replay`` of
+the bag takes the same identifications from the same sample on
 (:mod:`gyro_nodes.replay_identified`).
 """
 
@@ -53,27 +55,35 @@ class IdentifiedFollower:
 
     def _on_msg(self, msg):
         self.received += 1
-        self._record(msg)
         try:
             ident = parse_identified(msg.data)
         except (ValueError, KeyError, TypeError) as e:
+            self._record(msg, None)
             self.rejected += 1
             self.node.get_logger().error(f'bad {self.sub.topic_name} ignored: {e}')
             return
+        self._record(msg, ident)
         self.current = ident
         self.poll()
 
-    def _record(self, msg):
+    def _record(self, msg, ident):
         """Write the message into the node's bag (a refused one too: the replay refuses it
-        the same way), at the node clock of its arrival."""
+        the same way) at its arrival on the stamp axis (module notes)."""
         bag = self.node._bag
         if bag is None:
             return
         from msgs_util import serialize_message
 
+        t_ns = None
+        if ident is not None:
+            inputs = list(self.node.inputs.values())
+            ours = applies_to(self.sub.topic_name, (inp.instrument_node for inp in inputs))
+            seen = [inp.last_ns for inp in inputs if inp.instrument_node in ours]
+            seen = [t for t in seen if t is not None]
+            t_ns = max(seen) if seen else ident.record.get('window', {}).get('t_end_ns')
         name = self.sub.topic_name
         bag.topic(name, 'std_msgs/msg/String', QOS_LATCHED)
-        bag.write(name, serialize_message(msg))
+        bag.write(name, serialize_message(msg), t_ns)
 
     def _key(self, inp):
         pipe = inp.pipe
