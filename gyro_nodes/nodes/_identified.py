@@ -129,5 +129,19 @@ class IdentifiedFollower:
                 self.node.get_logger().warning(f'{label}: no prediction: {out["reason"]}')
         self.poll()
 
+    def settled(self, seq):
+        """Whether identification ``seq`` is the current one and every input it describes
+        holds its prediction under it (for the end of a run: nothing left in flight)."""
+        cur = self.current
+        if cur is None or cur.seq != seq or self._worker.busy:
+            return False
+        inputs = list(self.node.inputs.values())
+        ours = applies_to(self.sub.topic_name, (inp.instrument_node for inp in inputs))
+        return all(
+            self._done_keys.get(inp.label) == self._key(inp)
+            for inp in inputs
+            if inp.instrument_node in ours and self._key(inp) is not None
+        )
+
     def shutdown(self):
         self._worker.shutdown()

@@ -426,16 +426,8 @@ def _wait_identified(suite, est, timeout_s=300.0):
     def settled():
         if ident.fit_running:
             return False
-        if ident.identified_count == 0:
-            return True  # refused (or no fit): nothing to wait for
-        cur = follower.current
-        if cur is None or cur.seq != ident.identified_count or follower._worker.busy:
-            return False
-        return all(
-            follower._done_keys.get(inp.label) == follower._key(inp)
-            for inp in est.inputs.values()
-            if inp.instrument_node.startswith(f'/{IDENTIFIER_NAMESPACE}/')
-        )
+        # refused (or no fit): nothing to wait for
+        return ident.identified_count == 0 or follower.settled(ident.identified_count)
 
     suite.spin_until(settled, timeout_s)
     name, level, message, _, _ = ident.status()
