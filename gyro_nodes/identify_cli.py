@@ -176,6 +176,10 @@ def configure(p):
                    help='model scale: times x sqrt(L), angles kept, rates / sqrt(L)')
     p.add_argument('--max-components', type=int, default=4, metavar='K',
                    help='largest number of components tried (default 4)')
+    p.add_argument('--cross-check', action='store_true',
+                   help='per channel: the replayed (empirical), predicted and Welch '
+                   '(model-free) stds with intervals, marks and agreement '
+                   '(gyro_nodes.cross_check_cli)')
     p.add_argument('--json', action='store_true', help='one JSON object on stdout')
 
 
@@ -231,6 +235,14 @@ def run(args):
     except (FileNotFoundError, NotADirectoryError, PermissionError) as exc:
         print(f'gyro-errors: {exc}', file=sys.stderr)
         return 2
+    if getattr(args, 'cross_check', False):
+        from .cross_check_cli import cross_check_record, render
+
+        doc = cross_check_record(t, theta, rate, max_components=args.max_components)
+        doc.update(input=os.fspath(args.input), froude_scale=args.froude_scale,
+                   window_s=args.window)
+        print(json.dumps(_jsonable(doc), allow_nan=False) if args.json else render(doc))
+        return 0
     ident = identify_roll(t, theta, rate, max_components=args.max_components)
     doc = identification_document(ident)
     doc['input'] = os.fspath(args.input)

@@ -1,0 +1,158 @@
+"""``gyro-errors identify INPUT --cross-check``: three stds of every channel side by side.
+
+For a measured roll record (CSV or bag, with ``--froude-scale`` and ``--window`` as for
+``identify``) and each channel of the four instruments (paper parameters):
+
+1. **empirical**: the record replayed through the instruments and the estimator
+   (:func:`gyro_nodes.replay.replay_bag`, the code the nodes run: the sampled path on the
+   record's stamps, its angle and its rate), the std over the run and its 95 % interval
+   (the estimator's batch-means variance interval, square-rooted);
+2. **predicted**: under the roll identified from the record
+   (:func:`gyro_nodes.core.identify.predict`, delta-method interval), or the refusal;
+3. **welch**: the model-free spectral prediction of :mod:`gyro_nodes.core.spectral_check`
+   from the record's own Welch spectrum, with its chi-square interval.
+
+Then the marks (not resolved by the record: response above its Nyquist frequency) and the
+agreement of each pair within their combined intervals. The replay is given the record
+minus its mean (the mounting offset: every instrument channel has zero gain at zero
+frequency, so only the start would see it) and the identified roll as its declared law
+(not identified a second time); a refused record is replayed with no theory. Nothing is
+written outside a temporary directory.
+
+This module imports no rclpy (the replay imports it only for its diagnostics messages).
+"""
+
+import math
+import os
+import tempfile
+
+import numpy as np
+
+__all__ = ['cross_check_record', 'render']
+
+_MODELS = ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass')
+
+
+def _empirical(t, theta, rate, roll_params, models):
+    """Replay the record: ``'<model>/<channel>' -> {std, std_ci95_low, std_ci95_high, ...}``."""
+    from msgs_util import BagWriter, roll_to_imu_batch
+
+    from .replay import _IMU, _QOS_DATA, DEFAULT_T0_NS, _qos, replay_bag
+
+    keep = np.isfinite(t)
+    t, theta = t[keep], theta[keep]
+    rate = np.full(t.size, np.nan) if rate is None else rate[keep]
+    stamps = DEFAULT_T0_NS + np.round((t - t[0]) * 1e9).astype(np.int64)
+    with tempfile.TemporaryDirectory(prefix='gyro-cross-check-') as tmp:
+        bag = os.path.join(tmp, 'record')
+        with BagWriter(bag, fsync=False) as w:
+            w.add_topic('/roll/imu', _IMU, [_qos(_QOS_DATA)])
+            w.write_many([('/roll/imu', stamps, roll_to_imu_batch(stamps, theta, rate,
+                                                                  'base_link'))])
+        res = replay_bag(bag, os.path.join(tmp, 'out'), models=list(models), roll=roll_params)
+    out = {}
+    for name, d in res.summaries.items():
+        if d.get('std') is None or '/' not in name:
+            continue
+        lo, hi = d.get('ci95_variance_low'), d.get('ci95_variance_high')
+        ok = lo is not None and hi is not None and lo == lo and hi == hi and lo > 0
+        out[name] = {'std': d['std'], 'samples': d.get('samples'),
+                     'std_ci95_low': math.sqrt(lo) if ok else None,
+                     'std_ci95_high': math.sqrt(hi) if ok else None,
+                     'ci95_check': d.get('ci95_check'), 'batches': d.get('batches')}
+    return out
+
+
+def cross_check_record(t, theta, rate=None, *, models=_MODELS, max_components=4,
+                       nperseg=None):
+    """The cross-check document of one record (module notes); JSON-able."""
+    from .core.identify import IdentificationRefused, identify_roll, predict
+    from .core.instruments import make_instrument
+    from .core.spectral_check import cross_check, welch_on_stamps
+
+    t = np.asarray(t, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    doc = {'models': list(models)}
+    ident, refusal = None, None
+    try:
+        ident = identify_roll(t, theta, rate, max_components=max_components)
+    except IdentificationRefused as exc:
+        refusal = {'kind': exc.kind, 'reason': exc.reason}
+    offset = ident.mean_offset if ident is not None else float(np.nanmean(theta))
+    est = welch_on_stamps(t, theta - offset, nperseg=nperseg)
+    doc['welch'] = est.as_dict()
+    doc['identification'] = (
+        {'K': ident.K, 'variance': ident.variance, 'noise_variance': ident.noise_variance,
+         'periods_s': [c.period_s for c in ident.components], 'notes': list(ident.notes)}
+        if ident is not None else {'refused': refusal})
+    roll_params = None
+    if ident is not None:
+        roll_params = {'form': 'spectrum',
+                       'variance': [c.variance for c in ident.components],
+                       'mu': [c.mu for c in ident.components],
+                       'lam': [c.lam for c in ident.components]}
+    emp = _empirical(t, theta - offset, rate, roll_params, models)
+    channels = {}
+    for model in models:
+        inst = make_instrument(model)
+        pred = predict(ident, inst) if ident is not None else {}
+        for ch in inst.channels:
+            name = f'{model}/{ch}'
+            p = pred.get(ch)
+            channels[name] = cross_check(est, inst, ch, predicted=p, empirical=emp.get(name),
+                                         roll=ident.roll if ident is not None else None,
+                                         noise_variance=(ident.noise_variance
+                                                         if ident is not None else 0.0))
+            if p is not None and p.get('reason'):
+                channels[name]['predicted']['reason'] = p['reason']
+            e = emp.get(name) or {}
+            channels[name]['empirical']['ci95_check'] = e.get('ci95_check')
+    doc['channels'] = channels
+    return doc
+
+
+def render(doc):
+    """The cross-check as text: one row per channel."""
+    from .cli import _fmt, _table
+
+    def num(d):
+        if d.get('std') is None:
+            return '-'
+        if d.get('std_ci95_low') is None:
+            return f'{_fmt(d["std"])} [no interval]'
+        return f'{_fmt(d["std"])} [{_fmt(d["std_ci95_low"])}, {_fmt(d["std_ci95_high"])}]'
+
+    def verdict(v):
+        return '-' if v is None else ('yes' if v else 'NO')
+
+    w = doc['welch']
+    lines = [f'welch   {w["n_segments"]} segments of {w["segment_s"]:.6g} s, '
+             f'{w["dof_bin"]:.3g} degrees of freedom a bin, Nyquist '
+             f'{w["nyquist_hz"]:.6g} Hz ({w["nyquist_rad_s"]:.6g} rad/s)'
+             + ('' if w['uniform_stamps'] else ', irregular stamps')]
+    ident = doc['identification']
+    if 'refused' in ident:
+        lines.append(f'model   refused ({ident["refused"]["kind"]}): '
+                     f'{ident["refused"]["reason"]}')
+    else:
+        lines.append(f'model   K = {ident["K"]}, periods '
+                     + ', '.join(f'{p:.4g}' for p in ident['periods_s']) + ' s')
+    rows, marks = [], []
+    for name, c in doc['channels'].items():
+        above = c['model_above_nyquist']
+        note = '' if c['resolved'] else 'NOT RESOLVED by the record'
+        if not c['resolved']:
+            marks.append(f'{name}: ' + '; '.join(c['unresolved_reasons']))
+        rows.append([name, num(c['empirical']), num(c['predicted']), num(c['welch']),
+                     '-' if above is None else f'{100 * above:.3g} %',
+                     f'{100 * c["welch_top_band"]:.3g} %',
+                     '-' if c['welch_noise_share'] is None
+                     else f'{100 * c["welch_noise_share"]:.3g} %',
+                     verdict(c['agreement']['empirical_vs_predicted']),
+                     verdict(c['agreement']['empirical_vs_welch']),
+                     verdict(c['agreement']['predicted_vs_welch']), note])
+    lines += ['', _table(['channel', 'empirical std [95%]', 'predicted std [95%]',
+                          'welch std [95%]', 'above Nyq', 'top band', 'noise', 'E~P', 'E~W', 'P~W',
+                          'note'], rows)]
+    lines += [f'not resolved: {m}' for m in marks]
+    return '\n'.join(lines)
