@@ -154,8 +154,11 @@ def test_synthetic_record_all_three_agree():
     ch = doc['channels']
     assert not ch['gyrotachometer/error']['resolved']
     assert not ch['gyrocompass/deviation']['resolved']
+    # at 5 Hz more than half of the stabilizer's alpha is above Nyquist or folded into the
+    # band (its response is flat above the 21 rad/s nutation): marked, too
+    assert not ch['gyrostabilizer/alpha']['resolved']
     resolved = [k for k, c in ch.items() if c['resolved']]
-    assert {'gyrostabilizer/alpha', 'gyrostabilizer/beta', 'gyropendulum/beta',
+    assert {'gyrostabilizer/beta', 'gyropendulum/beta',
             'gyrotachometer/reading'} <= set(resolved)
     for name in resolved:
         c = ch[name]
