@@ -28,7 +28,7 @@ import tempfile
 
 import numpy as np
 
-__all__ = ['cross_check_record', 'render']
+__all__ = ['cross_check_record', 'spline_rate', 'render']
 
 _MODELS = ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass')
 
@@ -63,9 +63,39 @@ def _empirical(t, theta, rate, roll_params, models):
     return out
 
 
+def spline_rate(t, theta, gap_factor=5.0):
+    """The roll rate as the derivative of the not-a-knot cubic spline through the angle on
+    its stamps, piece by piece between gaps (non-finite samples left out and given nan).
+
+    A rate differentiated from the angle by central differences (``numpy.gradient``, as the
+    records of ``../shared/data`` carry) has the response ``sin(w dt) / (w dt)``: 11 % low
+    at ``w dt = 0.85`` (the 3.5 s band of the tank record at ship scale); the spline's
+    derivative at its knots has ``3 sin(w dt) / (w dt (2 + cos w dt))``, 0.3 % low there.
+    """
+    from scipy.interpolate import CubicSpline
+
+    t = np.asarray(t, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    out = np.full(t.size, np.nan)
+    ok = np.flatnonzero(np.isfinite(t) & np.isfinite(theta))
+    if ok.size < 4:
+        return out
+    tt = t[ok]
+    steps = np.diff(tt)
+    cuts = np.flatnonzero(steps > gap_factor * np.median(steps)) + 1
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, ok.size], strict=True):
+        if b - a >= 4:
+            idx = ok[a:b]
+            out[idx] = CubicSpline(t[idx], theta[idx])(t[idx], 1)
+    return out
+
+
 def cross_check_record(t, theta, rate=None, *, models=_MODELS, max_components=4,
-                       nperseg=None):
-    """The cross-check document of one record (module notes); JSON-able."""
+                       nperseg=None, rate_from_angle=False):
+    """The cross-check document of one record (module notes); JSON-able.
+
+    With ``rate_from_angle`` the replay is given :func:`spline_rate` instead of the
+    record's rate (for a record whose rate is itself differentiated from the angle)."""
     from .core.identify import IdentificationRefused, identify_roll, predict
     from .core.instruments import make_instrument
     from .core.spectral_check import cross_check, welch_on_stamps
@@ -91,6 +121,10 @@ def cross_check_record(t, theta, rate=None, *, models=_MODELS, max_components=4,
                        'variance': [c.variance for c in ident.components],
                        'mu': [c.mu for c in ident.components],
                        'lam': [c.lam for c in ident.components]}
+    if rate_from_angle:
+        rate = spline_rate(t, theta)
+    doc['replay_rate'] = ('spline derivative of the angle' if rate_from_angle
+                          else "the record's" if rate is not None else 'none')
     emp = _empirical(t, theta - offset, rate, roll_params, models)
     channels = {}
     for model in models:
@@ -130,6 +164,7 @@ def render(doc):
              f'{w["dof_bin"]:.3g} degrees of freedom a bin, Nyquist '
              f'{w["nyquist_hz"]:.6g} Hz ({w["nyquist_rad_s"]:.6g} rad/s)'
              + ('' if w['uniform_stamps'] else ', irregular stamps')]
+    lines.append(f'replay  rate: {doc.get("replay_rate")}')
     ident = doc['identification']
     if 'refused' in ident:
         lines.append(f'model   refused ({ident["refused"]["kind"]}): '

@@ -180,6 +180,9 @@ def configure(p):
                    help='per channel: the replayed (empirical), predicted and Welch '
                    '(model-free) stds with intervals, marks and agreement '
                    '(gyro_nodes.cross_check_cli)')
+    p.add_argument('--rate-from-angle', action='store_true',
+                   help='with --cross-check: replay with the cubic-spline derivative of the '
+                   "angle instead of the record's rate (a rate differentiated by the record)")
     p.add_argument('--json', action='store_true', help='one JSON object on stdout')
 
 
@@ -238,7 +241,8 @@ def run(args):
     if getattr(args, 'cross_check', False):
         from .cross_check_cli import cross_check_record, render
 
-        doc = cross_check_record(t, theta, rate, max_components=args.max_components)
+        doc = cross_check_record(t, theta, rate, max_components=args.max_components,
+                                 rate_from_angle=args.rate_from_angle)
         doc.update(input=os.fspath(args.input), froude_scale=args.froude_scale,
                    window_s=args.window)
         print(json.dumps(_jsonable(doc), allow_nan=False) if args.json else render(doc))
