@@ -263,7 +263,7 @@ def run(args):
 # roll-bag --from-csv
 # ------------------------------------------------------------------------------------------
 def write_csv_bag(out, csv_path, *, t0_ns=None, frame_id='base_link', namespace='',
-                  froude=None, chunk_s=1.0):
+                  froude=None, chunk_s=1.0, rate_from_angle=False):
     """Write a CSV record as ``<namespace>/roll/imu`` (angle and rate; stamps
     ``t0_ns + round((t_s - t_s[0]) 1e9)``, log time = stamp). Rows with a non-finite time are
     skipped; a missing angle or rate is written as nan, which the nodes count and skip.
@@ -276,6 +276,12 @@ def write_csv_bag(out, csv_path, *, t0_ns=None, frame_id='base_link', namespace=
     t, theta, rate = read_csv(csv_path)
     if froude is not None:
         t, theta, rate = froude_scale(t, theta, rate, froude)
+    if rate_from_angle:           # the spline derivative (cross_check_cli.spline_rate)
+        from .cross_check_cli import spline_rate
+
+        order = np.argsort(t, kind='stable')
+        rate = np.full(t.size, np.nan)
+        rate[order] = spline_rate(t[order], theta[order])
     keep = np.isfinite(t)
     t, theta = t[keep], theta[keep]
     rate = np.full(t.size, np.nan) if rate is None else rate[keep]
@@ -306,6 +312,10 @@ def configure_roll_bag(p):
                    "(t_s,roll_rad[,roll_rate_rad_s]) instead of the generator's roll")
     p.add_argument('--froude-scale', type=float, metavar='L',
                    help='with --from-csv: times x sqrt(L), rates / sqrt(L)')
+    p.add_argument('--rate-from-angle', action='store_true',
+                   help="with --from-csv: write the cubic-spline derivative of the angle "
+                   "as the rate instead of the record's (a rate differentiated from the "
+                   'angle by central differences is low by sin(w dt)/(w dt))')
 
 
 def run_roll_bag(args):
@@ -317,7 +327,8 @@ def run_roll_bag(args):
     try:
         n = write_csv_bag(args.out, args.from_csv, t0_ns=args.t0_ns, frame_id=args.frame_id,
                           namespace=args.namespace, froude=args.froude_scale,
-                          chunk_s=args.chunk_s)
+                          chunk_s=args.chunk_s,
+                          rate_from_angle=getattr(args, 'rate_from_angle', False))
     except (FileNotFoundError, FileExistsError, PermissionError) as exc:
         print(f'gyro-errors: {exc}', file=sys.stderr)
         return 2

@@ -190,3 +190,26 @@ def test_real_record_marks_and_linear_agreement(name, froude):
     for key, c in ch.items():
         if c['resolved']:
             assert c['agreement']['empirical_vs_welch'] is True, (key, c)
+
+
+def test_spline_rate_against_central_differences(tmp_path):
+    """The rate the cross-check and ``roll-bag --rate-from-angle`` give the replay: on a
+    sine at w dt = 0.85 the spline derivative is within 0.5 % of the true rate, where the
+    central difference (the records' numpy.gradient) is 11 % low; the bag carries it."""
+    from gyro_nodes.cross_check_cli import spline_rate
+    from gyro_nodes.identify_cli import read_bag, write_csv_bag
+
+    dt, w = 0.5, 1.7
+    t = np.arange(2000) * dt
+    x = np.sin(w * t)
+    inner = slice(10, -10)
+    true = np.std(w * np.cos(w * t[inner]))
+    assert np.std(spline_rate(t, x)[inner]) / true == pytest.approx(1.0, abs=5e-3)
+    assert np.std(np.gradient(x, t)[inner]) / true == pytest.approx(
+        math.sin(w * dt) / (w * dt), abs=2e-3)
+    csv = tmp_path / 'rec.csv'
+    np.savetxt(csv, np.c_[t, x, np.gradient(x, t)], delimiter=',',
+               header='t_s,roll_rad,roll_rate_rad_s', comments='')
+    write_csv_bag(tmp_path / 'bag', csv, rate_from_angle=True)
+    _, _, rate = read_bag(tmp_path / 'bag')
+    np.testing.assert_allclose(rate, spline_rate(t, x), rtol=1e-12, atol=1e-12)
