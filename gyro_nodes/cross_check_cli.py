@@ -94,8 +94,9 @@ def cross_check_record(t, theta, rate=None, *, models=_MODELS, max_components=4,
                        nperseg=None, rate_from_angle=False):
     """The cross-check document of one record (module notes); JSON-able.
 
-    With ``rate_from_angle`` the replay is given :func:`spline_rate` instead of the
-    record's rate (for a record whose rate is itself differentiated from the angle)."""
+    With ``rate_from_angle`` (or a record without a rate) the replay is given
+    :func:`spline_rate` instead of the record's rate (for a record whose rate is itself
+    differentiated from the angle)."""
     from .core.identify import IdentificationRefused, identify_roll, predict
     from .core.instruments import make_instrument
     from .core.spectral_check import cross_check, welch_on_stamps
@@ -121,10 +122,10 @@ def cross_check_record(t, theta, rate=None, *, models=_MODELS, max_components=4,
                        'variance': [c.variance for c in ident.components],
                        'mu': [c.mu for c in ident.components],
                        'lam': [c.lam for c in ident.components]}
-    if rate_from_angle:
+    derived = rate_from_angle or rate is None     # a record without a rate gets the spline's
+    if derived:
         rate = spline_rate(t, theta)
-    doc['replay_rate'] = ('spline derivative of the angle' if rate_from_angle
-                          else "the record's" if rate is not None else 'none')
+    doc['replay_rate'] = 'spline derivative of the angle' if derived else "the record's"
     emp = _empirical(t, theta - offset, rate, roll_params, models)
     channels = {}
     for model in models:
