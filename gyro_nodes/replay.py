@@ -18,7 +18,9 @@ with yaw and pitch in it still gives the roll), the rate the angular velocity on
 ``orientation_covariance[0] = -1`` marks rate-only samples (the rate form).
 
 Roll parameters (for the theory and the instruments' initial state): the bag's
-``<ns>/roll/params`` when recorded (each record starts a new stream, as in the nodes); else
+``<ns>/roll/params`` when recorded (each later record starts a new stream at its first
+sample, the record's ``t0_ns``, as the nodes start it: the instruments restart there and the
+estimator takes the new theory with fresh statistics before its first output); else
 ``--roll KEY=VALUE`` and the roll keys of ``--param-file`` (the section of
 ``<ns>/roll_generator``, e.g. ``/**``), with the step from ``rate_hz`` or from the first two
 stamps. A bag of an onboard run holds the ``roll/identified`` records its estimator
@@ -469,10 +471,7 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
             for label in est_changes:
                 est_changes[label].append(
                     (after.get(label), _settings_change(estimator, ships, label, values, changed)))
-        for label, changes in est_changes.items():
-            changes.sort(key=lambda c: -(2**63) if c[0] is None else c[0])
-            while changes and changes[0][0] is None:     # before the first sample
-                changes.pop(0)[1]()
+        _sort_changes(est_changes)
 
         writer = BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
                            custom_data={'gyro_nodes': 'replay'}, **(split or {}))
@@ -511,12 +510,13 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                 if progress is not None:
                     progress(state['count'], total)
 
-            # the first roll/params of each ship before any sample: a recorder may have
-            # logged it after the stream's first samples (log time = t0_ns = their stamp)
-            for topic, ship in by_params.items():
-                first = next(iter(reader.read_raw([topic])), None)
-                if first is not None:
-                    _apply_roll_params(ship, first.data)
+            # the first roll/params of each ship before any sample (a recorder may have
+            # logged it after the stream's first samples: log time = t0_ns = their stamp);
+            # every later one from its stream's first sample on (_schedule_rolls)
+            bad_rolls = {topic: _schedule_rolls(reader, ship, est_changes)
+                         for topic, ship in by_params.items()}
+            _sort_changes(est_changes)
+            seen_rolls = dict.fromkeys(by_params, 0)
             wanted = list(ships) + list(by_params)
             pending = 0
             for topic, log_times, datas in reader.read_raw_runs(wanted):  # runs of a topic
@@ -531,13 +531,14 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                         if stop is not None and stop.requested:
                             break
                     continue
-                ship = by_params[topic]
                 for log_time, data in zip(log_times.tolist(), datas):
                     flush()
                     pending = 0
+                    if seen_rolls[topic] == bad_rolls[topic][0]:
+                        raise bad_rolls[topic][1]          # what came before it is replayed
+                    seen_rolls[topic] += 1
                     if copy_input:
                         output.add(topic, [log_time], [data])
-                    _apply_roll_params(ship, data)
             flush()
             if recorded:       # the final statistics: every recorded identification
                 refresh_predictions(ships.values(), recorded, None, state['predictions'])
@@ -687,7 +688,7 @@ def _set_roll(ship, info):
         ship.inputs[model].set_roll(info)
 
 
-def _apply_roll_params(ship, data):
+def _parse_roll_params(ship, data):
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
 
@@ -697,12 +698,63 @@ def _apply_roll_params(ship, data):
         raise BadRecordError(f'{ship.params_topic}: a record is not a std_msgs/String: '
                              f'{e}') from None
     try:
-        info = parse_roll_info(text)
+        return parse_roll_info(text)
     except ValueError as e:  # RollRecordError, the only failure of parse_roll_info
         raise BadRecordError(f'{ship.params_topic}: {e}') from None
-    if ship.roll_info is not None and info.record == ship.roll_info.record:
-        return                        # the same stream, delivered again (as the nodes take it)
-    _set_roll(ship, info)
+
+
+def _schedule_rolls(reader, ship, est_changes):
+    """Apply the first ``roll/params`` record of ``ship`` now, and queue every later new
+    stream at its first sample (``t0_ns``), as the nodes take it: the instruments restart
+    before their first sample with a stamp ``>= t0_ns`` (:func:`_instrument_block`), the
+    estimator's inputs take the new roll (theory, fresh statistics) before their first
+    output of the new stream (:func:`_feed`). A record equal to the one before it is the
+    same stream delivered again.
+
+    Returns
+    -------
+    tuple
+        ``(index, BadRecordError)`` of the first record that cannot be used (the replay
+        stops when it reaches it), else ``(None, None)``.
+    """
+    last = ship.roll_info
+    for k, m in enumerate(reader.read_raw([ship.params_topic])):
+        try:
+            info = _parse_roll_params(ship, m.data)
+        except BadRecordError as e:
+            if k == 0:
+                raise
+            return k, e
+        if last is not None and info.record == last.record:
+            continue
+        if k == 0:
+            _set_roll(ship, info)
+        else:
+            after = int(info.t0_ns) - 1
+            for model in ship.instruments:
+                ship.changes[model].append((after, None, info))
+                est_changes[_label(ship.ns, model)].append(
+                    (after, _roll_change(ship, model, info)))
+        last = info
+    for model in ship.instruments:      # in stamp order with the parameter changes
+        ship.changes[model].sort(key=lambda c: c[0])
+    return None, None
+
+
+def _roll_change(ship, model, info):
+    """The estimator input's side of a new roll stream (as the node applies it)."""
+    def apply():
+        ship.roll_info = info
+        ship.inputs[model].set_roll(info)
+    return apply
+
+
+def _sort_changes(est_changes):
+    """Order each input's changes by stamp; apply those before the first sample."""
+    for changes in est_changes.values():
+        changes.sort(key=lambda c: -(2**63) if c[0] is None else c[0])
+        while changes and changes[0][0] is None:     # before the first sample
+            changes.pop(0)[1]()
 
 
 class BadRecordError(ValueError):
@@ -727,6 +779,9 @@ def _instrument_block(ship, model, t, roll_of, rate_only):
         if i >= n:
             break
         _, inst, values = changes.pop(0)     # a sample after the change: apply it first
+        if inst is None:                     # a new roll stream (values: its RollInfo)
+            pipe.set_roll(values.roll, values.dt_s)
+            continue
         pipe.configure(inst, values['max_gap_s'])
         ship.axes[model] = _axis_of(values)
     if len(parts) == 1:

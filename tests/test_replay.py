@@ -128,6 +128,75 @@ def test_replay_outputs_equal_the_core_simulation(roll_bag, replayed):
         np.testing.assert_array_equal(got, sim.process(angle, rate))
 
 
+def _two_stream_bag(path, shift_ns, n1=2000, n2=3000):
+    """A roll bag whose generator started a new stream (a new variance) after ``n1``
+    samples: the second ``roll/params`` record logged ``shift_ns`` after the new stream's
+    first sample (a recorder that logs arrival times: late, > 0, or early, < 0)."""
+    from std_msgs.msg import String
+
+    from gyro_nodes.pipeline import roll_info_json
+    from msgs_util import roll_to_imu_batch, serialize_message
+
+    rolls = (ANGLE_ROLL, RollProcess.from_params(form='angle', variance=0.02))
+    dt_ns = int(1e9 / RATE_HZ)
+    msgs, streams, k0 = [], [], 0
+    for epoch, (roll, n) in enumerate(zip(rolls, (n1, n2))):
+        t0 = DEFAULT_T0_NS + k0 * dt_ns
+        gen = RollGenerator(roll, 1 / RATE_HZ, np.random.default_rng(epoch))
+        _, x, angle = gen.next_measured(n)
+        t = t0 + np.arange(n, dtype=np.int64) * dt_ns
+        rows = roll_to_imu_batch(t, angle, x[:, 1], 'base_link')
+        msgs += [(int(ti), '/roll/imu', bytes(r)) for ti, r in zip(t, rows)]
+        text = roll_info_json(roll, RATE_HZ, epoch, epoch, t0, 'base_link', False,
+                              '/roll_generator')
+        rec = serialize_message(String(data=text))
+        msgs.append((t0 + (shift_ns if epoch else 0), '/roll/params', rec))
+        streams.append((roll, t, angle, x[:, 1]))
+        k0 += n
+    msgs.sort(key=lambda m: m[0])
+    with BagWriter(path, fsync=False) as bag:
+        bag.add_topic('/roll/imu', 'sensor_msgs/msg/Imu')
+        bag.add_topic('/roll/params', 'std_msgs/msg/String')
+        for log, topic, data in msgs:
+            bag.write(topic, data, log)
+    return streams
+
+
+@pytest.mark.parametrize('shift_s', [0.0, 0.3, -0.3])
+def test_replay_starts_a_new_roll_stream_at_its_first_sample(tmp_path, shift_s):
+    """Each later roll/params record applies from its stamp (``t0_ns``) on, wherever its
+    log time puts it: the instruments restart at the new stream's first sample (their
+    outputs are the core simulation of each stream alone), the estimator's statistics are
+    the new stream's alone, against the new roll's theory."""
+    from gyro_nodes.pipeline import channel_theory
+
+    streams = _two_stream_bag(tmp_path / 'in', int(shift_s * 1e9))
+    res = replay_bag(tmp_path / 'in', tmp_path / 'out', models=['gyrostabilizer'])
+    out = _decode(res.out, '/gyrostabilizer/output')
+    got = np.array([m.position for _, m in out])
+    stamps = np.array([_stamp(m) for _, m in out])
+    with BagReader(tmp_path / 'in') as r:     # the roll as the bag holds it
+        batch = decode_imu_batch([m.data for m in r.read_raw(['/roll/imu'])])
+    angle, rate = euler_angle(batch.orientation, 'x'), batch.angular_velocity[:, 0]
+    k = 0
+    for roll, t, _, _ in streams:
+        np.testing.assert_array_equal(stamps[k:k + t.size], t)
+        sim = SampledSimulation(make_instrument('gyrostabilizer'), 1 / RATE_HZ, base='angle',
+                                roll=roll)
+        sel = slice(k, k + t.size)
+        np.testing.assert_array_equal(got[sel], sim.process(angle[sel], rate[sel]))
+        k += t.size
+    assert k == got.shape[0]
+    d = res.summaries['gyrostabilizer/alpha']
+    assert d['samples'] == streams[1][1].size
+    new = channel_theory(streams[1][0], make_instrument('gyrostabilizer'))['alpha']['std']
+    assert d['theory_std'] == pytest.approx(new, rel=1e-12)
+    # the statistics of the new stream's outputs alone (window 600 s > the stream)
+    tail = got[-streams[1][1].size:, 0]
+    assert d['mean'] == pytest.approx(tail.mean(), rel=1e-9, abs=1e-9 * tail.std())
+    assert d['std'] == pytest.approx(tail.std(ddof=1), rel=1e-9)
+
+
 def test_replay_diagnostics_and_statistics_topics(replayed):
     diags = _decode(replayed.out, '/diagnostics')
     assert len(diags) == int(DURATION_S)        # 1 Hz on the roll time; the last at the end

@@ -94,3 +94,76 @@ def test_replay_of_a_recorded_demo_run_with_changes_gives_its_statistics(tmp_pat
     # the theory is the changed pendulum's (a_H = 0.008), not the default one's
     assert d['theory_std'] != pytest.approx(2.089e-5, rel=1e-3)
     assert 0 < d['samples'] < n // 3 + 1  # counted from the estimator's change on
+
+
+@pytest.mark.slow
+def test_replay_of_a_run_whose_roll_changes_mid_run_gives_its_statistics(tmp_path):
+    """Both roll generators start a new stream mid-run (roitenberg: a new variance, so a
+    new theory; rivkin: a new seed, the same law): the instruments restart at the new
+    stream's first sample and the estimator's statistics restart with the new roll; the
+    replay takes each ``roll/params`` record at its stamp and gives the same numbers."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from gyro_nodes.nodes.demo import demo_specs
+    from gyro_nodes.nodes.suite import InProcessSuite
+    from gyro_nodes.replay import replay_bag
+
+    duration_s = 300.0
+    bag = tmp_path / 'run'
+    context = Context()
+    rclpy.init(context=context, args=[])
+    suite = None
+    try:
+        suite = InProcessSuite(
+            demo_specs(RATE_HZ, 5, duration_s, False, out=str(bag)), context, sim_time=True
+        )
+        assert suite.wait_ready(30.0)
+        est = suite.estimators[0]
+        assert suite.spin_until(lambda: est.recording_ready, 10.0)
+        gens = {g.get_namespace(): g for g in suite.generators}
+        n = int(duration_s * RATE_HZ)
+        done = []
+
+        def tick():  # the new streams, mid-run, from the executor thread
+            if not done and gens['/roitenberg'].published >= n // 2:
+                g = gens['/roitenberg']
+                assert g.set_parameters([Parameter('variance', value=0.02)])[0].successful
+                done.append('roitenberg')
+            elif len(done) == 1 and gens['/rivkin'].published >= 2 * n // 3:
+                assert gens['/rivkin'].set_parameters([Parameter('seed', value=11)])[0].successful
+                done.append('rivkin')
+
+        assert suite.run(timeout_s=400.0, on_tick=tick)
+        assert done == ['roitenberg', 'rivkin']
+        est.publish_now()
+        live = est.summaries()
+        counts = {i.get_fully_qualified_name(): dict(i.counts) for i in suite.instruments}
+        theory = {k: d['theory_std'] for k, d in live.items()}
+    finally:
+        if suite is not None:
+            suite.close()
+        rclpy.try_shutdown(context=context)
+
+    res = replay_bag(bag, tmp_path / 'replayed')
+    for node, c in counts.items():
+        assert res.instruments[node]['processed'] == c['processed'], node
+        assert res.instruments[node]['restarts'] == c['restarts'], node
+    _compare(live, res.summaries)
+    # the statistics are those of the new streams alone: counted from the change on (the
+    # new stream runs duration_s), the roitenberg theory the new variance's
+    for name, d in res.summaries.items():
+        assert 0 < d['samples'] <= n, name
+    from gyro_nodes.core.instruments import make_instrument
+    from gyro_nodes.core.roll import RollProcess
+    from gyro_nodes.nodes.demo import ROITENBERG_ROLL
+    from gyro_nodes.pipeline import channel_theory
+
+    given = {k: v for k, v in ROITENBERG_ROLL.items() if not (isinstance(v, float)
+                                                              and math.isnan(v))}
+    new = channel_theory(RollProcess.from_params({**given, 'variance': 0.02}),
+                         make_instrument('gyrostabilizer', {}))['alpha']['std']
+    assert theory['roitenberg/gyrostabilizer/alpha'] == pytest.approx(new, rel=1e-12)
+    assert res.summaries['roitenberg/gyrostabilizer/alpha']['theory_std'] == pytest.approx(
+        new, rel=1e-12)

@@ -492,10 +492,20 @@ class _Input:
         self._unlogged = []
 
     def on_roll(self, info):
+        """A ``roll/params`` record: a new stream from its first sample (``t0_ns``) on."""
         if self.pipe.roll_info is not None and info.record == self.pipe.roll_info.record:
             return  # the same stream, delivered again
-        self.pipe.set_roll(info)
-        self._after_theory()
+
+        def apply():
+            self.pipe.set_roll(info)
+            self._after_theory()
+
+        # outputs of the old stream may still be on their way: the new roll (theory, fresh
+        # statistics) applies before the first output of the new stream, as in a replay
+        if self.pipe.roll_info is None or self.last_ns is None or self.last_ns >= info.t0_ns:
+            apply()
+        else:
+            self.changes.add(info.t0_ns - 1, apply)
 
     def _after_theory(self):
         if self._held and self.theory_known:

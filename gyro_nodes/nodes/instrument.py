@@ -17,6 +17,9 @@ Topics
     The roll's resolved parameters and sample step, from the roll generator. The core
     simulator is built with that step (``dt_s``) and that roll (its stationary law sets the
     instrument's initial state); without it the step is taken from the first two stamps.
+    A later record (a new stream: the generator restarted or its roll changed) takes
+    effect at the new stream's first sample (its ``t0_ns``), where the simulator restarts;
+    the old stream's samples still queued are simulated with the old roll.
 ``<node name>/output`` (out, sensor_msgs/JointState)
     ``name`` = the model's channels (MODELS.md section 4), ``position`` = their values,
     ``velocity`` and ``effort`` empty; the stamp of the roll sample.
@@ -171,7 +174,7 @@ class InstrumentNode(Node):
         instrument under rate-form roll), ``malformed``, ``restarts``,
         ``bad_roll_params`` (``roll/params`` records refused; the roll in use is kept).
     roll_info : RollInfo or None
-        The last ``roll/params`` record.
+        The ``roll/params`` record in use (a later one waits for its first sample).
 
     Raises
     ------
@@ -197,6 +200,7 @@ class InstrumentNode(Node):
         self._model_names = list(MODELS[model].PARAMS)
         self.roll_info = None
         self._last_ns = None  # stamp of the last roll sample received
+        self._rolls_due = []  # roll/params records waiting for their stream's first sample
         values, inst = self._build(self._table.values)
         self._pipe = InstrumentPipeline(inst, values['max_gap_s'], log=self._log)
         self.instrument = inst
@@ -343,8 +347,17 @@ class InstrumentNode(Node):
                 throttle_duration_sec=5.0,
             )
             return
-        if self.roll_info is not None and info.record == self.roll_info.record:
+        if any(i.record == info.record for i in [self.roll_info, *self._rolls_due] if i):
             return  # the same stream, delivered again
+        late = self._last_ns is not None and self._last_ns < info.t0_ns
+        if self.roll_info is not None and late:
+            # samples of the old stream may still be queued: the new stream starts at its
+            # first sample (t0_ns), as a replay of the bag starts it
+            self._rolls_due.append(info)
+            return
+        self._set_roll(info)
+
+    def _set_roll(self, info):
         self.roll_info = info
         self._pipe.set_roll(info.roll, info.dt_s)
 
@@ -362,6 +375,8 @@ class InstrumentNode(Node):
             angle = None
         else:
             angle = self._angle(d[0], d[1], d[2], d[3])
+        while self._rolls_due and t_ns >= self._rolls_due[0].t0_ns:
+            self._set_roll(self._rolls_due.pop(0))
         self._last_ns = t_ns
         counts = self._pipe.counts
         processed = counts['processed']
