@@ -6,14 +6,16 @@
    read (``BagReader.read_raw``), decode (``decode_imu_batch``), the instruments, the
    estimator with its diagnostics at 1 Hz, and every output written (``write_many``). Runs:
    the four instruments (14.4 million JointState written), one instrument, and the read and
-   decode steps alone. Speed = roll time / wall time. Then the four instruments once more
+   decode steps alone. Speed = roll time / CPU time (``time.process_time``: the machine
+   may be shared), wall time beside it. Then the four instruments once more
    with every step timed: read (``read_raw`` and the replay's loop), decode
    (``decode_imu_batch``, ``imu_batch_to_roll``), instruments, statistics (the estimator's
    inputs, summaries and statuses), encode (JointState, ``/diagnostics``, statistics
    messages), compression (zstd) and the rest of the writing.
 2. **baseline**: the same messages decoded one at a time with
    ``rclpy.serialization.deserialize_message`` plus ``msgs_util.imu_to_roll``, on a subset
-   (``--baseline-n``, default 200000), extrapolated to the hour.
+   (``--baseline-n``, default 200000), extrapolated to the hour, in CPU time; the replay's
+   ratios to it are printed.
 3. **logging**: the suite as separate processes at ``--log-rate`` Hz (default 1000) on the
    wall clock, with two error estimators on the same instrument outputs, one with
    ``bag_path`` and one without; their CPU time (``/proc``) over the same run, beside the
@@ -102,8 +104,6 @@ class _Timers:
         setattr(owner, name, timed)
 
     def attach(self):
-        import zstandard
-
         import msgs_util
         import msgs_util.diagnostics
         from gyro_nodes import pipeline
@@ -119,7 +119,7 @@ class _Timers:
         self.wrap(msgs_util.diagnostics, 'serialize_diagnostic_array', 'encode')
         self.wrap(msgs_util.diagnostics, 'serialize_float64_multi_array', 'encode')
         self.wrap(mcap_io.BagWriter, 'write_many', 'write')
-        self.wrap(zstandard, 'compress', 'compression')
+        self.wrap(mcap_io, '_zstd_compress', 'compression')
         return self
 
     def detach(self):
@@ -228,17 +228,18 @@ def bench_baseline(bag, n_subset, n_total):
             payloads.append(m.data)
             if len(payloads) == n_subset:
                 break
-    t0 = time.perf_counter()
+    # CPU time (time.process_time), as the replay's: the machine may be shared
+    t0 = time.process_time()
     for p in payloads:
         deserialize_message(p, Imu)
-    deser = (time.perf_counter() - t0) / len(payloads)
-    t0 = time.perf_counter()
+    deser = (time.process_time() - t0) / len(payloads)
+    t0 = time.process_time()
     for p in payloads:
         imu_to_roll(deserialize_message(p, Imu), 'x')
-    roll = (time.perf_counter() - t0) / len(payloads)
-    t0 = time.perf_counter()
+    roll = (time.process_time() - t0) / len(payloads)
+    t0 = time.process_time()
     decode_imu_batch(payloads, frame_ids=False)
-    batch = (time.perf_counter() - t0) / len(payloads)
+    batch = (time.process_time() - t0) / len(payloads)
     out = {
         'subset': len(payloads),
         'deserialize_us': deser * 1e6,
@@ -246,9 +247,10 @@ def bench_baseline(bag, n_subset, n_total):
         'decode_imu_batch_us': batch * 1e6,
         'extrapolated_deserialize_and_roll_s': roll * n_total,
     }
-    print(f'baseline on {len(payloads)} messages: rclpy deserialize_message {deser * 1e6:.1f} '
-          f'us/msg, + imu_to_roll {roll * 1e6:.1f} us/msg (extrapolated to {n_total}: '
-          f'{roll * n_total:.0f} s); decode_imu_batch {batch * 1e6:.2f} us/msg', flush=True)
+    print(f'baseline on {len(payloads)} messages (CPU time): rclpy deserialize_message '
+          f'{deser * 1e6:.1f} us/msg, + imu_to_roll {roll * 1e6:.1f} us/msg (extrapolated to '
+          f'{n_total}: {roll * n_total:.0f} s); decode_imu_batch {batch * 1e6:.2f} us/msg',
+          flush=True)
     return out
 
 
@@ -352,9 +354,14 @@ def main(argv=None):
             results['baseline'] = bench_baseline(bag, args.baseline_n,
                                                  results['offline']['messages'])
             base = results['baseline']['extrapolated_deserialize_and_roll_s']
-            four = results['offline']['four_instruments']['wall_s']
-            print(f'replay with four instruments vs decoding alone one by one with rclpy: '
-                  f'{base / four:.1f} x faster', flush=True)
+            for label in ('four_instruments', 'one_instrument'):
+                run = results['offline'][label]
+                run['vs_baseline_cpu'] = base / run['cpu_s']
+                run['speed_x_real_time_cpu'] = results['offline']['roll_s'] / run['cpu_s']
+                print(f'replay, {label.replace("_", " ")}, CPU time: '
+                      f'{run["speed_x_real_time_cpu"]:.0f} x real time; '
+                      f'{run["vs_baseline_cpu"]:.1f} x faster than decoding alone one by one '
+                      f'with rclpy (CPU {base:.1f} s)', flush=True)
             shutil.rmtree(bag)
         if not args.skip_logging:
             results['logging'] = bench_logging(tmp, args.log_rate, args.log_seconds,

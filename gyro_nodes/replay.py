@@ -473,7 +473,10 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                     (after.get(label), _settings_change(estimator, ships, label, values, changed)))
         _sort_changes(est_changes)
 
+        # zstd level 1 and metadata.yaml rewritten every 30 s of wall time (not 1 s): the
+        # bag is as standard, its writing cheaper (README, Bags; bench_replay.py)
         writer = BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
+                           compression_level=1, metadata_period_ns=30 * _NS,
                            custom_data={'gyro_nodes': 'replay'}, **(split or {}))
         output = _Output(writer)
         try:

@@ -366,6 +366,10 @@ class BagWriter:
         Close a chunk when its uncompressed records reach this many bytes.
     compression : {'zstd', 'lz4', 'none'}, optional
         Chunk compression.
+    compression_level : int, optional
+        The zstd level (default zstandard's, 3); e.g. 1 for bulk writers that trade 3 %
+        of size for a third less compression time (the offline replay). Any level gives a
+        standard zstd chunk.
     fsync : bool, optional
         Call ``os.fsync`` after each chunk (on by default; the crash-safety promise rests
         on it for power loss, not for a killed process).
@@ -444,6 +448,7 @@ class BagWriter:
         chunk_duration_ns=_NS,
         chunk_size=1024 * 1024,
         compression='zstd',
+        compression_level=None,
         fsync=True,
         custom_data=None,
         ros_distro=None,
@@ -487,6 +492,11 @@ class BagWriter:
         self._chunk_duration_ns = chunk_duration_ns
         self._chunk_size = chunk_size
         self._compression = compression
+        self._zstd = None
+        if compression == 'zstd' and compression_level is not None:
+            import zstandard
+
+            self._zstd = zstandard.ZstdCompressor(level=int(compression_level))
         self._fsync = fsync
         self._custom_data = dict(custom_data or {})
         self._ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
@@ -1142,9 +1152,7 @@ class BagWriter:
         first = min(int(t[0]) for t, _ in indexes.values())
         last = max(int(t[-1]) for t, _ in indexes.values())
         if self._compression == 'zstd':
-            import zstandard
-
-            compressed = zstandard.compress(data)
+            compressed = _zstd_compress(data, self._zstd)
         elif self._compression == 'lz4':
             import lz4.frame
 
@@ -1352,6 +1360,14 @@ class BagWriter:
                 os.fsync(out.fileno())
         os.replace(tmp, self.path / 'metadata.yaml')
         self._last_metadata_ns = time.monotonic_ns()
+
+
+def _zstd_compress(data, compressor=None):
+    """``data`` compressed by ``compressor`` (a ``zstandard.ZstdCompressor``), else at
+    zstandard's default level (one function, so that a benchmark can time it)."""
+    import zstandard
+
+    return zstandard.compress(data) if compressor is None else compressor.compress(data)
 
 
 def _joined(parts):
