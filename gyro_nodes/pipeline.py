@@ -998,6 +998,20 @@ class EstimatorInput:
         counts = self.counts
         counts['received'] += N
         ok, codes = self.gate.check_block(t, Y)
+        if self._settle_until is not None and ok.all():
+            # the usual block (every sample good, after the first): what the general path
+            # below gives for it, in a few array operations (the replay calls this once per
+            # input and publication; the stamps of good samples increase)
+            self._health.add_block(t, ok)
+            last = int(t[-1])
+            self.last_good_ns = last if self.last_good_ns is None else max(last,
+                                                                           self.last_good_ns)
+            k = int(np.searchsorted(t, self._settle_until, 'left'))
+            counts['settling'] += k
+            counts['ok'] += N - k
+            if k < N:
+                self._accept(t[k:], Y[k:])
+            return
         passed = ok | (codes == _GAP)
         self._health.add_block(t, ok)
         if passed.any():
@@ -1032,13 +1046,14 @@ class EstimatorInput:
         counts['settling'] += int(settling.sum())
         n_ok = int(accepted.sum())
         counts['ok'] += n_ok
-        if not n_ok:
-            return
-        ta = t[accepted]
+        if n_ok:
+            self._accept(t[accepted], Y[accepted])
+
+    def _accept(self, ta, Ya):
+        """Samples that enter the statistics (stamps ``ta``, values ``Ya``)."""
         if self.t_ref is None:
             self.t_ref = int(ta[0])
         t_s = (ta - self.t_ref) * 1e-9
-        Ya = Y[accepted]
         for j, ch in enumerate(self.channels):
             self.stats[ch].update(t_s, Ya[:, j])
 

@@ -191,8 +191,8 @@ class _Ship:
     instruments: dict = field(default_factory=dict)   # model -> InstrumentPipeline
     inputs: dict = field(default_factory=dict)        # model -> EstimatorInput
     values: dict = field(default_factory=dict)        # model -> parameters
-    log_t: list = field(default_factory=list)         # pending log times and payloads
-    payloads: list = field(default_factory=list)
+    log_t: list = field(default_factory=list)         # pending runs: log times, payloads
+    payloads: list = field(default_factory=list)      # (rows arrays or lists of bytes)
     pending_out: dict = field(default_factory=dict)   # model -> [t, Y] not yet estimated
     roll_info: object = None
     axes: dict = field(default_factory=dict)          # model -> axis of its roll
@@ -326,8 +326,18 @@ class _Output:
             self.batches = []
 
 
+def _joined(parts):
+    """The payloads of the runs ``parts`` (``(n, L)`` uint8 rows, or lists of bytes) as one
+    rows array when they have one length, else as a list of bytes."""
+    if all(isinstance(p, np.ndarray) for p in parts) and len({p.shape[1] for p in parts}) == 1:
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+    return [bytes(x) for p in parts for x in p]
+
+
 def _rows(payloads):
     """Equal-length payloads as a (n, L) uint8 array (else the list)."""
+    if isinstance(payloads, np.ndarray):
+        return payloads
     if payloads and all(len(p) == len(payloads[0]) for p in payloads):
         return np.frombuffer(b''.join(payloads), dtype=np.uint8).reshape(len(payloads), -1)
     return [bytes(p) for p in payloads]
@@ -522,11 +532,12 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
             seen_rolls = dict.fromkeys(by_params, 0)
             wanted = list(ships) + list(by_params)
             pending = 0
-            for topic, log_times, datas in reader.read_raw_runs(wanted):  # runs of a topic
+            # runs of a topic; the roll's messages as rows of a uint8 array (one length)
+            for topic, log_times, datas in reader.read_raw_runs(wanted, rows=True):
                 ship = ships.get(topic)
                 if ship is not None:
-                    ship.payloads.extend(datas)
-                    ship.log_t.extend(log_times.tolist())
+                    ship.payloads.append(datas)
+                    ship.log_t.append(log_times)
                     pending += len(datas)
                     if pending >= block:
                         flush()
@@ -825,7 +836,7 @@ def _flush(ships, estimator, output, state, period_ns, copy_input, decode, encod
     for ship in ships.values():
         if not ship.payloads:
             continue
-        payloads, log_t = ship.payloads, ship.log_t
+        payloads, log_t = _joined(ship.payloads), np.concatenate(ship.log_t)
         ship.payloads, ship.log_t = [], []
         state['count'] += len(payloads)
         batch = decode(payloads, frame_ids=False)
@@ -891,16 +902,21 @@ def _flush(ships, estimator, output, state, period_ns, copy_input, decode, encod
 
 def _frames(payloads):
     """The frame id of every payload as one bytes value when all agree, else a list."""
-    first = payloads[0]
+    first = bytes(payloads[0][:16])
     n = int.from_bytes(first[12:16], 'little')
-    frame = bytes(first[16:16 + max(n - 1, 0)])
-    key = bytes(first[12:16 + n])
-    if all(p[12:16 + n] == key for p in payloads):
+    frame = bytes(payloads[0][16:16 + max(n - 1, 0)])
+    key = bytes(payloads[0][12:16 + n])
+    if isinstance(payloads, np.ndarray):     # rows: compared at once
+        if 16 + n <= payloads.shape[1] and (
+                payloads[:, 12:16 + n] == np.frombuffer(key, dtype=np.uint8)).all():
+            return frame
+    elif all(p[12:16 + n] == key for p in payloads):
         return frame
     out = []
     for p in payloads:
+        p = bytes(p[:16]) + bytes(p[16:])
         k = int.from_bytes(p[12:16], 'little')
-        out.append(bytes(p[16:16 + max(k - 1, 0)]))
+        out.append(p[16:16 + max(k - 1, 0)])
     return out
 
 

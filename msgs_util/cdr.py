@@ -253,9 +253,10 @@ def decode_imu_batch(payloads, frame_ids=True):
 
     Parameters
     ----------
-    payloads : sequence of bytes
+    payloads : sequence of bytes, or ndarray (n, L) of uint8
         Serialized messages, as in a bag (``BagReader.read_raw``) or on the wire:
-        little-endian plain CDR (XCDR1, encapsulation ``00 01``).
+        little-endian plain CDR (XCDR1, encapsulation ``00 01``); or messages of one
+        length as the rows of an array (``BagReader.read_raw_runs(rows=True)``).
     frame_ids : bool, optional
         Also decode the frame ids (a Python loop; leave off for speed).
 
@@ -278,8 +279,17 @@ def decode_imu_batch(payloads, frame_ids=True):
     if n == 0:
         empty = [np.empty((0, k - j)) for _, j, k in IMU_FIELDS]
         return ImuBatch(np.empty(0, np.int64), [] if frame_ids else None, *empty)
-    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
-    buf = np.frombuffer(b''.join(payloads), dtype=np.uint8)
+    if isinstance(payloads, np.ndarray):
+        if payloads.dtype != np.uint8 or payloads.ndim != 2:
+            raise ValueError(
+                f'payload rows should be (n, L) uint8, got {payloads.dtype} {payloads.shape}'
+            )
+        payloads = np.ascontiguousarray(payloads)
+        lengths = np.full(n, payloads.shape[1], dtype=np.int64)
+        buf = payloads.reshape(-1)
+    else:
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+        buf = np.frombuffer(b''.join(payloads), dtype=np.uint8)
     if (lengths < 16).any():
         raise ValueError(f'an Imu payload should have at least 16 bytes, got {lengths.min()}')
     uniform = bool((lengths == lengths[0]).all())

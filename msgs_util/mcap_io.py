@@ -1862,14 +1862,17 @@ class BagReader:
         for k, (channel_id, _, log_time, _, data) in self._merged(topics, None, None):
             yield RawMessage(names[k][channel_id], log_time, data)
 
-    def read_raw_runs(self, topics=None):
+    def read_raw_runs(self, topics=None, rows=False):
         """Yield the messages of :meth:`read_raw` as runs of one topic.
 
         The same messages in the same order, grouped into maximal runs of consecutive
         messages of one topic: ``(topic, log_times, payloads)``, an int64 array and a list
         of bytes. A bag of one file whose chunks are indexed is read chunk by chunk with
         numpy (:func:`msgs_util._records.message_table`), without a Python object per
-        message but its bytes; other bags go through :meth:`read_raw`.
+        message but its bytes; other bags go through :meth:`read_raw`. With ``rows``, a
+        run whose messages have one length ``L`` (a fixed layout, as the roll's Imu) comes
+        as an ``(n, L)`` uint8 array instead, gathered from the chunk with no Python object
+        per message at all (``decode_imu_batch`` and ``BagWriter.write_many`` take it).
 
         Raises
         ------
@@ -1907,8 +1910,19 @@ class BagReader:
             which, start, end = which[order], start[order], end[order]
             cuts = np.flatnonzero((channel[1:] != channel[:-1]) | (which[1:] != which[:-1]))
             bounds = [0, *(cuts + 1).tolist(), channel.size]
+            length = end - start
+            views = {}
             for a, b in zip(bounds[:-1], bounds[1:]):
-                buf = data[int(which[a])]
+                k = int(which[a])
+                buf = data[k]
+                size = int(length[a])
+                if rows and (length[a:b] == size).all():
+                    if (k, size) not in views:
+                        views[k, size] = np.lib.stride_tricks.sliding_window_view(
+                            np.frombuffer(buf, dtype=np.uint8), size
+                        )
+                    yield names[int(channel[a])], log_time[a:b], views[k, size][start[a:b]]
+                    continue
                 payloads = [buf[i:j] for i, j in zip(start[a:b].tolist(), end[a:b].tolist())]
                 yield names[int(channel[a])], log_time[a:b], payloads
 

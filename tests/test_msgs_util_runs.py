@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from msgs_util import BagReader, BagWriter, _records, roll_to_imu_batch
+from msgs_util import BagReader, BagWriter, _records, decode_imu_batch, roll_to_imu_batch
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = sorted(p.parent for p in (REPO / 'bags').glob('*/*.mcap'))
@@ -55,6 +55,28 @@ def test_runs_are_read_raw(which, tmp_path):
             runs = list(r.read_raw_runs(sel))
             assert _flat(runs) == expected
             assert all(len(times) == len(p) > 0 for _, times, p in runs)
+
+
+@pytest.mark.parametrize('which', [*SAMPLES, 'mixed'], ids=[*(p.name for p in SAMPLES), 'mixed'])
+def test_runs_as_rows_are_the_same_messages(which, tmp_path):
+    """``rows=True``: runs of one message length come as (n, L) uint8 rows, the others as
+    lists; the messages and their order are read_raw's, and the rows decode as the bytes."""
+    bag = _mixed_bag(tmp_path / 'mixed') if which == 'mixed' else which
+    with BagReader(bag) as r:
+        expected = [(m.topic, m.log_time_ns, bytes(m.data)) for m in r.read_raw()]
+        runs = list(r.read_raw_runs(rows=True))
+        assert _flat(runs) == expected
+        arrays = [p for _, _, p in runs if isinstance(p, np.ndarray)]
+        assert arrays and all(p.dtype == np.uint8 and p.ndim == 2 for p in arrays)
+        imu = [p for topic, _, p in runs if topic in ('/a', '/b') or topic.endswith('roll/imu')]
+        assert any(isinstance(p, np.ndarray) for p in imu)
+        for p in imu:
+            if isinstance(p, np.ndarray):
+                got, want = decode_imu_batch(p), decode_imu_batch([bytes(x) for x in p])
+                assert got.frame_id == want.frame_id
+                for a, b in zip(got[2:], want[2:]):
+                    np.testing.assert_array_equal(a, b)
+                np.testing.assert_array_equal(got.stamp_ns, want.stamp_ns)
 
 
 def test_message_table_is_chunk_records(tmp_path):

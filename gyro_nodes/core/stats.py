@@ -242,6 +242,20 @@ class SampleGate:
         if N == 0:
             out = (codes.astype(bool), codes)
             return out + (np.zeros(0, dtype=np.int64),) if return_lost else out
+        if self._last is not None and finite.all():
+            # the usual block (finite, each stamp after the one before, no gap): the
+            # decisions of the general path below, in a few array operations
+            step = np.diff(t, prepend=self._last)
+            if step.min() > 0 and step.max() <= self._max_gap_ns:
+                codes[:] = _OK
+                lost = np.zeros(N, dtype=np.int64)
+                if self._dt_ns:
+                    lost = np.maximum((step + self._dt_ns // 2) // self._dt_ns - 1, 0)
+                    self.missed += int(lost.sum())
+                self._last = int(t[-1])
+                self.counts['ok'] += N
+                ok = np.ones(N, dtype=bool)
+                return (ok, codes, lost) if return_lost else (ok, codes)
         start = _NO_STAMP if self._last is None else self._last
         stamps = np.where(finite, t, _NO_STAMP)
         run = np.maximum.accumulate(stamps)
@@ -693,8 +707,11 @@ class ChannelStatistics:
         ba = np.floor(rel / self._L).astype(np.int64)
         y = x - self._shift
         N = y.size
-        cut = np.flatnonzero((np.diff(bi) != 0) | (np.diff(ba) != 0)) + 1
-        starts = np.union1d(cut, np.arange(0, N, _LEAF_MAX))
+        if bi[0] == bi[-1] and ba[0] == ba[-1] and N <= _LEAF_MAX:
+            starts = np.zeros(1, dtype=np.int64)    # one cell (the usual block): no cuts
+        else:
+            cut = np.flatnonzero((np.diff(bi) != 0) | (np.diff(ba) != 0)) + 1
+            starts = np.union1d(cut, np.arange(0, N, _LEAF_MAX))
         counts = np.diff(np.append(starts, N))
         means = np.add.reduceat(y, starts) / counts
         d = y - np.repeat(means, counts)
