@@ -39,6 +39,7 @@ __all__ = [
     'ImuBatch',
     'ImuCodec',
     'JointStateCodec',
+    'cdr_key_values',
     'cdr_strings',
     'decode_imu',
     'decode_imu_batch',
@@ -91,6 +92,39 @@ def cdr_strings(parts, offset, texts):
         raw = text.encode('utf-8')
         pad = -offset & 3
         parts.append(_PADS[pad] + _U32.pack(len(raw) + 1) + raw + b'\x00')
+        offset += pad + 5 + len(raw)
+    return offset
+
+
+_KEY_CDR = {}  # key str -> (its CDR string without the alignment, its length)
+
+
+def cdr_key_values(parts, offset, pairs):
+    """Append the CDR of ``(key, value)`` string pairs (``diagnostic_msgs/KeyValue``) to
+    ``parts``: :func:`cdr_strings` of ``key, value, key, value...``, the same bytes, with
+    the encoding of the keys kept (a status repeats its keys at every publication).
+
+    Returns
+    -------
+    int
+        The offset after the last string.
+    """
+    append = parts.append
+    pack = _U32.pack
+    known = _KEY_CDR
+    if len(known) > 4096:
+        known.clear()
+    for key, text in pairs:
+        cdr = known.get(key)
+        if cdr is None:
+            raw = key.encode('utf-8')
+            cdr = known[key] = (pack(len(raw) + 1) + raw + b'\x00', len(raw) + 5)
+        pad = -offset & 3
+        append(_PADS[pad] + cdr[0])
+        offset += pad + cdr[1]
+        raw = text.encode('utf-8')
+        pad = -offset & 3
+        append(_PADS[pad] + pack(len(raw) + 1) + raw + b'\x00')
         offset += pad + 5 + len(raw)
     return offset
 

@@ -13,7 +13,7 @@ import math
 import struct
 from typing import NamedTuple
 
-from .cdr import ENCAPSULATION, cdr_strings
+from .cdr import ENCAPSULATION, cdr_key_values, cdr_strings
 
 __all__ = [
     'LEVELS',
@@ -119,11 +119,9 @@ def serialize_diagnostic_array(stamp_ns, statuses, frame_id=''):
         pad = -offset & 3
         parts.append(_PADS[pad] + _U32.pack(len(s.values)))
         offset += pad + 4
-        texts = []
-        for k, v in s.values.items():
-            texts.append(str(k))
-            texts.append(value_text(v))
-        offset = cdr_strings(parts, offset, texts)
+        offset = cdr_key_values(
+            parts, offset, [(str(k), value_text(v)) for k, v in s.values.items()]
+        )
     return b''.join(parts)
 
 

@@ -805,11 +805,13 @@ class ChannelStatistics:
 
     def _window_summary(self, rel_rate, dof, c):
         lo = c - self.n_bins + 1
-        sel = sorted((self._rb_idx[k], k) for k in range(self.n_bins)
-                     if lo <= self._rb_idx[k] <= c and self._rb_n[k] > 0)
+        # the bins lo..c in order of their index: bin b lives in slot b % n_bins
+        nb, idx, rn, rm, rq = self.n_bins, self._rb_idx, self._rb_n, self._rb_m, self._rb_q
+        sel = [(b, b % nb) for b in range(max(lo, 0), c + 1)
+               if idx[b % nb] == b and rn[b % nb] > 0]
         n, m, q = 0, 0.0, 0.0
         for _, k in sel:
-            n, m, q = _merge(n, m, q, self._rb_n[k], self._rb_m[k], self._rb_q[k])
+            n, m, q = _merge(n, m, q, rn[k], rm[k], rq[k])
         w = {'samples': n, 'mean': None, 'variance': None, 'std': None,
              'ci95_variance': None, 'ci95_variance_method': None,
              'window_s': self.window_s, 'bin_s': self.bin_s}
