@@ -19,7 +19,10 @@ block at a time (``process_block``, what the replay calls), with the same decisi
 counts. The instrument outputs of a block are bitwise those of its samples one by one
 (the compiled pass, :class:`~gyro_nodes.core.kernel.CompiledPass`, does not depend on how
 its input is cut); the statistics agree to rounding (a block is summed by a two-pass
-formula, single samples by Welford's update).
+formula, single samples by Welford's update). :meth:`EstimatorInput.process_block` takes
+the usual block (every sample good, after the first) by a short path with the general
+path's counts and settling, because the replay calls it once per input and publication
+(the module notes of :mod:`gyro_nodes.core.stats`).
 
 ``roll/params`` records (:func:`roll_info_json`, :func:`parse_roll_info`) are parsed here
 too. This module imports no rclpy.

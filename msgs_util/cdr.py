@@ -6,8 +6,12 @@ object too, so the nodes subscribe with ``raw=True`` and publish bytes, and the 
 bag writer handle millions of messages as rows of numpy arrays. Every one of them takes its
 bytes from here: the nodes (:class:`ImuCodec`, :class:`JointStateCodec`, :func:`decode_imu`,
 :func:`decode_joint_state`), the replay and the bag writer (the ``encode_batch`` methods,
-:func:`decode_imu_batch`), and :mod:`msgs_util.diagnostics` (the string writer). One layout
-per type serves the single message and the batch, so that the two cannot differ.
+:func:`decode_imu_batch`), and :mod:`msgs_util.diagnostics` (the string writer;
+:func:`cdr_key_values` keeps the bytes of the keys, which a status repeats at every
+publication). One layout per type serves the single message and the batch, so that the two
+cannot differ; :func:`decode_imu_batch` also takes the messages as rows of a uint8 array
+(``BagReader.read_raw_runs(rows=True)``), the replay's read path without a Python object
+per message.
 
 The format is plain little-endian CDR (XCDR1, encapsulation ``00 01 00 00``): every primitive
 aligned to its size (at most 8) counted from the end of the 4-byte encapsulation header; a

@@ -25,6 +25,15 @@ Chan's formula [1]_
 in a binary-counter (pairwise) tree for the whole-run total, so that rounding errors grow
 with the logarithm of the number of samples rather than with the number itself.
 
+Speed. The offline replay hands a block of about a thousand samples to each input at every
+publication (3600 blocks per input for an hour at 1 Hz), so the per-block cost is numpy's
+per-call overhead, not arithmetic. :meth:`SampleGate.check_block` and
+:meth:`ChannelStatistics.update` therefore test first for the usual block (every sample
+finite, each stamp after the one before and within the gap limit; all samples in one
+window bin and one batch) and then decide it in a few array operations, with the same
+decisions as the general path (which handles every other block) and the same two-pass
+moments; ``benchmarks/bench_replay.py`` measures the effect.
+
 References
 ----------
 .. [1] T. F. Chan, G. H. Golub, R. J. LeVeque, "Algorithms for computing the sample
@@ -701,17 +710,26 @@ class ChannelStatistics:
         if self._shift is None:
             self._shift = float(x[0])
             self._t0 = float(t[0])
-        rel = t - self._t0
         self._cell(float(t[-1]))                  # double the batch length first if needed
+        N = t.size
+        y = x - self._shift
+        r0, r1 = float(t[0]) - self._t0, float(t[-1]) - self._t0
+        b0, a0 = math.floor(r0 / self.bin_s), math.floor(r0 / self._L)
+        if (N <= _LEAF_MAX and b0 == math.floor(r1 / self.bin_s)
+                and a0 == math.floor(r1 / self._L)):
+            # one cell (the usual block): the two-pass moments of y, as below for one run
+            m = float(np.add.reduce(y)) / N
+            d = y - m
+            m += float(np.add.reduce(d)) / N
+            d = y - m
+            self._deposit(b0, a0, N, m, float(np.dot(d, d)))
+            self._last_t = float(t[-1])
+            return
+        rel = t - self._t0
         bi = np.floor(rel / self.bin_s).astype(np.int64)
         ba = np.floor(rel / self._L).astype(np.int64)
-        y = x - self._shift
-        N = y.size
-        if bi[0] == bi[-1] and ba[0] == ba[-1] and N <= _LEAF_MAX:
-            starts = np.zeros(1, dtype=np.int64)    # one cell (the usual block): no cuts
-        else:
-            cut = np.flatnonzero((np.diff(bi) != 0) | (np.diff(ba) != 0)) + 1
-            starts = np.union1d(cut, np.arange(0, N, _LEAF_MAX))
+        cut = np.flatnonzero((np.diff(bi) != 0) | (np.diff(ba) != 0)) + 1
+        starts = np.union1d(cut, np.arange(0, N, _LEAF_MAX))
         counts = np.diff(np.append(starts, N))
         means = np.add.reduceat(y, starts) / counts
         d = y - np.repeat(means, counts)
