@@ -152,12 +152,12 @@ def bench_offline(tmp, hours, rate_hz):
     print(f'roll bag: {n} Imu in {out["write_roll_bag_s"]:.1f} s, '
           f'{out["bag_bytes"] / 2**20:.0f} MiB', flush=True)
 
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with BagReader(bag) as r:
         count = sum(1 for _ in r.read_raw(['/roll/imu']))
-    out['read_raw_s'] = time.perf_counter() - t0
+    out['read_raw_s'] = time.process_time() - t0
     assert count == n
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     with BagReader(bag) as r:
         block = []
         for m in r.read_raw(['/roll/imu']):
@@ -166,10 +166,17 @@ def bench_offline(tmp, hours, rate_hz):
                 imu_batch_to_roll(decode_imu_batch(block, frame_ids=False), 'x')
                 block = []
         imu_batch_to_roll(decode_imu_batch(block, frame_ids=False), 'x')
-    out['read_decode_s'] = time.perf_counter() - t0
-    print(f'read_raw: {out["read_raw_s"]:.1f} s ({out["read_raw_s"] / n * 1e6:.2f} us/msg); '
-          f'read + decode_imu_batch + roll: {out["read_decode_s"]:.1f} s '
-          f'({out["read_decode_s"] / n * 1e6:.2f} us/msg)', flush=True)
+    out['read_decode_s'] = time.process_time() - t0
+    t0 = time.process_time()
+    with BagReader(bag) as r:  # the replay's read path: runs as rows, no object per message
+        for _, _, rows in r.read_raw_runs(['/roll/imu'], rows=True):
+            imu_batch_to_roll(decode_imu_batch(rows, frame_ids=False), 'x')
+    out['read_rows_decode_s'] = time.process_time() - t0
+    print(f'CPU time: read_raw: {out["read_raw_s"]:.1f} s ({out["read_raw_s"] / n * 1e6:.2f} '
+          f'us/msg); read_raw + decode_imu_batch + roll: {out["read_decode_s"]:.1f} s '
+          f'({out["read_decode_s"] / n * 1e6:.2f} us/msg); read_raw_runs(rows=True) + '
+          f'decode_imu_batch + roll: {out["read_rows_decode_s"]:.1f} s '
+          f'({out["read_rows_decode_s"] / n * 1e6:.2f} us/msg)', flush=True)
 
     config = str(REPO / 'config' / 'suite.yaml')
     for label, models in (('four_instruments', list(MODELS)), ('one_instrument',
