@@ -30,6 +30,7 @@ complete bag from the rest.
 """
 
 import datetime
+import errno
 import heapq
 import mmap
 import operator
@@ -525,6 +526,8 @@ class BagWriter:
         self._split_due = False
         self._last_metadata_ns = time.monotonic_ns()
         self._stream = None
+        self._index_path = self.path / '.gyro_chunk_index'
+        self._index_fd = None
         self._reserve = self.path / '.gyro_reserve' if reserve_bytes else None
         if self._reserve is not None:
             with open(self._reserve, 'xb') as out:
@@ -590,7 +593,9 @@ class BagWriter:
         self._stream = self._opener(info.path)
         self._files.append(info)
         self._file = info
-        self._chunk_indexes = []
+        self._chunk_count = 0
+        self._index_spilled = 0  # bytes of ChunkIndex records in the sidecar
+        self._index_tail = bytearray()  # ChunkIndex records not spilled yet
         self._metadata_indexes = []
         self._last_times = {}  # channel id -> latest log time in this file
         builder = RecordBuilder()
@@ -618,78 +623,168 @@ class BagWriter:
         if self._fsync:
             os.fsync(self._stream.fileno())
 
-    def _summary(self, extra_metadata=True):
-        """The end of the open file: bag metadata, data end, summary, footer, magic."""
+    def _write_summary(self):
+        """Write the end of the open file: bag metadata, data end, summary, footer, magic.
+
+        The chunk indexes come from the sidecar (:meth:`_index_chunk`) in blocks and from
+        the records not spilled yet, so the summary of a file of any length is never whole
+        in memory; the summary CRC is computed as it goes.
+        """
         info = self._file
-        builder = RecordBuilder()
         offset = info.size
-        metadata_indexes = list(self._metadata_indexes)
-        if extra_metadata:
-            record = Metadata(
-                name='rosbag2',
-                metadata={'serialized_metadata': _dump_yaml(self._metadata()).rstrip('\n')},
-            )
-            record.write(builder)
-            metadata_indexes.append(
-                MetadataIndex(offset=offset, length=builder.count, name='rosbag2')
-            )
+        builder = RecordBuilder()
+        Metadata(
+            name='rosbag2',
+            metadata={'serialized_metadata': _dump_yaml(self._metadata()).rstrip('\n')},
+        ).write(builder)
+        metadata_indexes = [
+            *self._metadata_indexes,
+            MetadataIndex(offset=offset, length=builder.count, name='rosbag2'),
+        ]
         DataEnd(data_section_crc=0).write(builder)
         head = builder.end()
         summary_start = offset + len(head)
-        summary = RecordBuilder()
         groups = []
+        position = summary_start
 
-        def group(opcode, records):
-            start = summary.count
-            for r in records:
-                r.write(summary)
+        def group(opcode, records=(), length=None):
+            nonlocal position
+            data = b''
+            if length is None:
+                out = RecordBuilder()
+                for r in records:
+                    r.write(out)
+                data = out.end()
+                length = len(data)
             groups.append(
-                SummaryOffset(
-                    group_opcode=opcode,
-                    group_start=summary_start + start,
-                    group_length=summary.count - start,
-                )
+                SummaryOffset(group_opcode=opcode, group_start=position, group_length=length)
             )
+            position += length
+            return data
 
-        group(Opcode.SCHEMA, self._schemas.values())
-        group(Opcode.CHANNEL, self._channels.values())
         count = info.message_count
         statistics = Statistics(
             attachment_count=0,
             channel_count=len(self._channels),
             channel_message_counts={c: info.counts.get(c, 0) for c in self._channels},
-            chunk_count=len(self._chunk_indexes),
+            chunk_count=self._chunk_count,
             message_count=count,
             message_end_time=info.end_ns if count else 0,
             message_start_time=info.start_ns if count else 0,
             metadata_count=len(metadata_indexes),
             schema_count=len(self._schemas),
         )
-        group(Opcode.STATISTICS, [statistics])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.ATTACHMENT_INDEX, [])
-        group(Opcode.METADATA_INDEX, metadata_indexes)
-        offsets_start = summary_start + summary.count
+        before = (
+            group(Opcode.SCHEMA, self._schemas.values())
+            + group(Opcode.CHANNEL, self._channels.values())
+            + group(Opcode.STATISTICS, [statistics])
+        )
+        group(Opcode.CHUNK_INDEX, length=self._index_spilled + len(self._index_tail))
+        after = group(Opcode.ATTACHMENT_INDEX, []) + group(Opcode.METADATA_INDEX, metadata_indexes)
+        offsets_start = position
+        out = RecordBuilder()
         for g in groups:
-            g.write(summary)
-        summary_data = summary.end()
-        crc = zlib.crc32(summary_data)
+            g.write(out)
+        after += out.end()
+        self._put(head + before)
+        crc = zlib.crc32(before)
+        for block in self._spilled_indexes():
+            self._put(block)
+            crc = zlib.crc32(block, crc)
+        tail = bytes(self._index_tail)
+        crc = zlib.crc32(after, zlib.crc32(tail, crc))
         crc = zlib.crc32(
             struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offsets_start), crc
         )
-        tail = RecordBuilder()
+        footer = RecordBuilder()
         Footer(
             summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc
-        ).write(tail)
-        return head + summary_data + tail.end() + _records.MAGIC
+        ).write(footer)
+        self._put(tail + after + footer.end() + _records.MAGIC)
+
+    # -- the chunk indexes of the open file: a sidecar, not memory --
+
+    #: ChunkIndex records are kept in memory up to this many bytes, then appended to the
+    #: sidecar file ``.gyro_chunk_index`` of the bag directory.
+    _INDEX_SPILL_BYTES = 64 * 1024
+    _INDEX_READ_BYTES = 1024 * 1024
+
+    def _index_chunk(self, chunk_index):
+        """Keep the ChunkIndex of a chunk just written for the summary.
+
+        The serialized record goes to a bytearray that is appended to the sidecar (opened
+        at the first spill, removed when the file is finished or the recording stops)
+        when it would pass :attr:`_INDEX_SPILL_BYTES`, so that the memory taken by the
+        summary of an unsplit bag stays bounded however many chunks it holds. The sidecar
+        is a cache of records that are also in the bag's chunks: nothing reads it but this
+        writer, up to the bytes it knows it wrote, and a crash before the summary leaves
+        the bag as recoverable as before (``bag recover`` scans the chunks).
+
+        An OSError from the spill propagates before the chunk is counted, so that the
+        kept records (the sidecar's first :attr:`_index_spilled` bytes and the tail) are
+        always those of the chunks counted in the file.
+        """
+        builder = RecordBuilder()
+        chunk_index.write(builder)
+        record = builder.end()
+        tail = self._index_tail
+        if tail and len(tail) + len(record) > self._INDEX_SPILL_BYTES:
+            self._spill_indexes()
+        tail += record
+        self._chunk_count += 1
+
+    def _spill_indexes(self):
+        tail = self._index_tail
+        if self._index_fd is None:
+            self._index_fd = os.open(
+                self._index_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o600
+            )
+        view = memoryview(bytes(tail))  # a copy: a failed write leaves ``tail`` resizable
+        at = self._index_spilled
+        while view:
+            n = os.pwrite(self._index_fd, view, at)
+            view = view[n:]
+            at += n
+        self._index_spilled = at
+        tail.clear()
+
+    def _spilled_indexes(self):
+        """The sidecar's records, in blocks of at most :attr:`_INDEX_READ_BYTES`."""
+        at = 0
+        while at < self._index_spilled:
+            block = os.pread(
+                self._index_fd, min(self._INDEX_READ_BYTES, self._index_spilled - at), at
+            )
+            if not block:
+                raise OSError(
+                    errno.EIO, f'{self._index_path} ends at {at} of {self._index_spilled} bytes'
+                )
+            at += len(block)
+            yield block
+
+    def _drop_indexes(self):
+        """Forget the open file's chunk indexes and remove the sidecar; never raise."""
+        self._index_spilled = 0
+        self._index_tail = bytearray()
+        if self._index_fd is not None:
+            try:
+                os.close(self._index_fd)
+            except OSError:
+                pass
+            self._index_fd = None
+            try:
+                os.unlink(self._index_path)
+            except OSError:
+                pass
 
     def _finish_file(self):
         """Close the chunk in progress, write the end of the open file, close it."""
         self._close_chunk()
-        self._put(self._summary())
+        self._write_summary()
         self._sync()
         self._stream.close()
         self._file.closed = True
+        self._drop_indexes()
 
     def _split(self):
         """Finish the open file and start the next; retention; ``metadata.yaml``."""
@@ -1191,7 +1286,7 @@ class BagWriter:
         self._put(chunk_record + b''.join(index_records))
         self._sync()
         # the chunk is in the file: count it
-        self._chunk_indexes.append(
+        self._index_chunk(
             ChunkIndex(
                 message_start_time=first,
                 message_end_time=last,
@@ -1300,7 +1395,7 @@ class BagWriter:
                 self._stream.truncate(good)
                 self._stream.seek(good)
                 info.size = good
-                self._put(self._summary())
+                self._write_summary()
                 self._sync()
             except (OSError, ValueError):
                 try:  # no room for the summary: leave the whole chunks (``bag recover``)
@@ -1313,6 +1408,7 @@ class BagWriter:
             except OSError:
                 pass
             info.closed = True
+        self._drop_indexes()
         try:
             self._write_metadata_yaml(durable=True)
         except OSError:
