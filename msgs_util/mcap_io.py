@@ -416,6 +416,16 @@ class BagWriter:
     :meth:`write` therefore never leaves half a record in a file, and SIGKILL loses at most
     the chunk in progress.
 
+    Memory does not grow with the length of a file: the summary's only part that grows
+    per chunk, the chunk indexes (a ChunkIndex record of about 70 bytes and 10 per channel
+    in the chunk), is kept in a buffer of at most 64 KiB and then appended to a sidecar
+    file ``.gyro_chunk_index`` in the bag directory, read back in blocks into the summary
+    when the file is finished, and removed then (at a split, at close, after a disk
+    error). The sidecar is only a cache of what the chunks hold: no reader reads it,
+    ``bag recover`` rebuilds a crashed file from its chunks as before, and a failed write
+    of it stops the recording like a disk error on the bag. The statistics are counters
+    per channel; a chunk's message indexes are built and written with it.
+
     Splitting: the current file is finished (its chunks, schemas, channels, statistics,
     chunk and metadata indexes, summary and footer: readable alone) before the next one
     starts with every schema and channel again. ``metadata.yaml`` is rewritten at each
