@@ -89,12 +89,13 @@ def _chunk_indexes_from_the_data(path):
         chunk = chunks[len(expected)]
         offsets = {}
         end = at + length
-        for at2, opcode2, length2 in framing[n + 1 :]:
-            if opcode2 != 0x07:
-                break
+        j = n + 1
+        while j < len(framing) and framing[j][1] == 0x07:  # its message indexes
+            at2, _, length2 = framing[j]
             (channel_id,) = struct.unpack_from('<H', data, at2 + 9)
             offsets[channel_id] = at2
             end = at2 + length2
+            j += 1
         expected.append(
             ChunkIndex(
                 message_start_time=chunk.message_start_time,
