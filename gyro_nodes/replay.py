@@ -467,7 +467,9 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                     ship.changes[model].append((after, _make(model, mv), v))
                     est_changes[label].append((at, _values_change(ship, model, mv)))
             ships[topic] = ship
-        recorded = {} if reidentify else load_recorded(reader, types, ships.values())
+        refused_ids = {}
+        recorded = ({} if reidentify
+                    else load_recorded(reader, types, ships.values(), refused_ids))
         for ship in ships.values():
             if ship.params_topic is None:
                 _roll_without_params(reader, ship, params, roll,
@@ -576,7 +578,7 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                         time.perf_counter() - wall0, roll_s, os.fspath(writer.path),
                         replay_theory(ships, summaries), params=described,
                         stopped=stop.name if stop is not None and stop.requested else None,
-                        theory_origin={s.ns or '/': origin(s, recorded, reidentify)
+                        theory_origin={s.ns or '/': origin(s, recorded, reidentify, refused_ids)
                                        for s in ships.values()})
 
 
@@ -1133,6 +1135,9 @@ def _origin_lines(origins):
             text = 'declared roll (roll/params or --roll)'
         else:
             text = 'none (no roll/params, no roll/identified, not identified)'
+        if o.get('refused_records'):
+            text += (f'; the {o["refused_records"]} recorded identification(s) on '
+                     f'{o["refused_topic"]} were all refused ({o["refused_reason"]})')
         lines.append(f'  {ns}  {text}')
     return lines
 

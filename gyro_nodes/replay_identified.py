@@ -83,7 +83,7 @@ def _decode(data):
     return deserialize_message(bytes(data), String).data
 
 
-def load_recorded(reader, types, ships):
+def load_recorded(reader, types, ships, refused=None):
     """The recorded identifications of each ship of a replay.
 
     Parameters
@@ -94,10 +94,15 @@ def load_recorded(reader, types, ships):
     ships : iterable
         The replay's ships (``ns`` and ``instruments``, model -> pipeline).
 
+    refused : dict, optional
+        Filled with ``ns`` -> :class:`RecordedIdentifications` of the ships whose records
+        were all refused (they are replayed as if none had been recorded, and say so).
+
     Returns
     -------
     dict
-        ``ns`` -> :class:`RecordedIdentifications` (ships with no record left out).
+        ``ns`` -> :class:`RecordedIdentifications` (ships with no record that parses left
+        out).
     """
     ships = list(ships)
     nodes = {f'{s.ns}/{m}': s.ns for s in ships for m in s.instruments}
@@ -121,6 +126,11 @@ def load_recorded(reader, types, ships):
             rec.records.sort(key=lambda r: r[0])
             if rec.records:
                 out[ns] = rec
+            elif rec.rejected and refused is not None:
+                refused.setdefault(ns, rec)
+    for ns in out:
+        if refused is not None:
+            refused.pop(ns, None)
     return out
 
 
@@ -161,7 +171,7 @@ def refresh_predictions(ships, recorded, t_ns=None, cache=None):
         ship.identified_record = ident
 
 
-def origin(ship, recorded, reidentified):
+def origin(ship, recorded, reidentified, refused=None):
     """Where the theory of ``ship``'s instruments came from (for the replay's output).
 
     Returns
@@ -171,8 +181,20 @@ def origin(ship, recorded, reidentified):
         ``rejected``, ``seq``, ``fit_stamp_ns``, ``window_t0_ns``, ``window_t_end_ns``,
         ``K`` of the one in force at the end), ``"replay's identification"`` (``K``,
         ``samples``, ``span_s``), ``'declared'`` (the bag's ``roll/params`` or the command
-        line) or ``'none'``.
+        line) or ``'none'``; with ``refused_records`` and ``refused_reason`` (the first)
+        where the ship's recorded identifications were all refused (``refused``, from
+        :func:`load_recorded`).
     """
+    out = _origin(ship, recorded, reidentified)
+    bad = (refused or {}).get(ship.ns)
+    if bad is not None:
+        out['refused_records'] = len(bad.rejected)
+        out['refused_topic'] = bad.topic
+        out['refused_reason'] = bad.rejected[0]
+    return out
+
+
+def _origin(ship, recorded, reidentified):
     rec = recorded.get(ship.ns)
     roll = getattr(ship, 'roll_info', None)
     declared = roll is not None and (roll.record or {}).get('source') != 'identified'

@@ -357,3 +357,34 @@ def test_an_identification_describes_the_instruments_of_its_own_ship():
     assert applies_to('/roll/identified', ['/gyrostabilizer', '/s/gyrocompass']) == {
         '/gyrostabilizer'
     }
+
+
+def test_a_bag_whose_identifications_are_all_refused_says_so(onboard_bag, tmp_path):
+    # every roll/identified record replaced by one that does not parse: the replay falls
+    # back on its own identification and says that the recorded ones were refused, and why
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from gyro_nodes.replay import _origin_lines, replay_bag
+    from msgs_util import BagReader, BagWriter
+
+    bad = serialize_message(String(data='{"form": "spectrum", "variance": "high"}'))
+    path = tmp_path / 'refused'
+    with BagReader(onboard_bag['bag']) as src, BagWriter(path, fsync=False) as out:
+        topics = src.topics()
+        for t in topics:
+            out.add_topic(t.name, t.type)
+        replaced = 0
+        for m in src.read_raw([t.name for t in topics]):
+            data = m.data
+            if m.topic.endswith('roll/identified'):
+                data, replaced = bad, replaced + 1
+            out.write(m.topic, data, m.log_time_ns)
+    assert replaced > 0
+    res = replay_bag(path, tmp_path / 'replayed')
+    origin = res.theory_origin[f'/{NS}']
+    assert origin['source'] == "replay's identification"
+    assert origin['refused_records'] == replaced
+    assert origin['refused_topic'] == f'/{NS}/roll/identified' and origin['refused_reason']
+    line = next(s for s in _origin_lines(res.theory_origin) if s.strip().startswith(f'/{NS} '))
+    assert f'the {replaced} recorded identification(s)' in line and 'refused' in line
