@@ -152,3 +152,26 @@ def mounted_tmpfs(tmp_path, size):
         yield point
     finally:
         subprocess.run(['umount', '-l', str(point)], check=False)
+
+
+def assert_same_summaries(live, offline, skip=('message',)):
+    """A replay's final summaries against the live run's: every key of every channel,
+    floats to 1e-9 (relative; means against the std), the rest equal; ``skip`` keys are
+    left out (``good_age_s``: the live present is aged by the wall clock)."""
+    import math
+
+    assert live.keys() == offline.keys()
+    for name, d in offline.items():
+        for key, v in d.items():
+            w = live[name][key]
+            if key in skip:
+                continue
+            if isinstance(v, float) and math.isnan(v):
+                assert math.isnan(w), (name, key, w)
+            elif isinstance(v, float):
+                # the same samples through the same pipelines: a block is summed by a
+                # two-pass formula, a sample by Welford's update; they agree to rounding
+                scale = max(abs(v), d['std']) if 'mean' in key else abs(v)
+                assert abs(v - w) <= 1e-9 * scale, (name, key, v, w)
+            else:
+                assert v == w, (name, key, v, w)

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from gyro_nodes.core.roll import RollProcess, sample_roll
+from ros_helpers import assert_same_summaries
 
 # one band of period 2 pi / 1.6 = 3.9 s: the 300 s window holds 76 periods, the first
 # refit (100 s of stamps) 25, above the 20 that an identification needs
@@ -35,22 +36,7 @@ def _param(name, value):
 
 
 def _compare(live, offline):
-    """Every key of every channel: floats to 1e-9 (relative), the rest equal."""
-    assert live.keys() == offline.keys()
-    for name, d in offline.items():
-        for key, v in d.items():
-            w = live[name][key]
-            if key in ('message', 'good_age_s'):
-                continue  # good_age_s: the live present is aged by the wall clock since
-            if isinstance(v, float) and math.isnan(v):
-                assert math.isnan(w), (name, key, w)
-            elif isinstance(v, float):
-                # the same samples through the same pipelines: a block is summed by a
-                # two-pass formula, a sample by Welford's update; they agree to rounding
-                scale = max(abs(v), d['std']) if 'mean' in key else abs(v)
-                assert abs(v - w) <= 1e-9 * scale, (name, key, v, w)
-            else:
-                assert v == w, (name, key, v, w)
+    assert_same_summaries(live, offline, skip=('message', 'good_age_s'))
 
 
 @pytest.fixture(scope='module')

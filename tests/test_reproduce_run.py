@@ -11,53 +11,62 @@ import math
 
 import pytest
 
+from ros_helpers import assert_same_summaries
+
 DURATION_S = 600.0
 RATE_HZ = 20.0
 
 
-def _compare(live, offline):
-    assert live.keys() == offline.keys()
-    for name, d in offline.items():
-        for key, v in d.items():
-            w = live[name][key]
-            if key == 'message':
-                continue
-            if isinstance(v, float) and math.isnan(v):
-                assert math.isnan(w), (name, key, w)
-            elif isinstance(v, float):
-                # the same samples through the same pipelines: a block is summed by a
-                # two-pass formula, a sample by Welford's update; they agree to rounding
-                scale = max(abs(v), d['std']) if 'mean' in key else abs(v)
-                assert abs(v - w) <= 1e-9 * scale, (name, key, v, w)
-            else:
-                assert v == w, (name, key, v, w)
+def _record_demo(bag, seed, duration_s, make_tick, timeout_s):
+    """Run the demo's suite in process on sim time into ``bag``; ``make_tick(suite, est, n)``
+    gives the on-tick callback that makes the run's changes (from the executor thread).
 
-
-@pytest.mark.slow
-def test_replay_of_a_recorded_demo_run_with_changes_gives_its_statistics(tmp_path):
+    Returns
+    -------
+    tuple
+        ``(live summaries, {instrument node: counts})`` at the end of the run.
+    """
     import rclpy
     from rclpy.context import Context
-    from rclpy.parameter import Parameter
 
     from gyro_nodes.nodes.demo import demo_specs
     from gyro_nodes.nodes.suite import InProcessSuite
-    from gyro_nodes.replay import replay_bag
 
-    bag = tmp_path / 'run'
     context = Context()
     rclpy.init(context=context, args=[])
     suite = None
     try:
         suite = InProcessSuite(
-            demo_specs(RATE_HZ, 3, DURATION_S, False, out=str(bag)), context, sim_time=True
+            demo_specs(RATE_HZ, seed, duration_s, False, out=str(bag)), context, sim_time=True
         )
         assert suite.wait_ready(30.0)
         est = suite.estimators[0]
         assert suite.spin_until(lambda: est.recording_ready, 10.0)
+        tick = make_tick(suite, est, int(duration_s * RATE_HZ))
+        assert suite.run(timeout_s=timeout_s, on_tick=tick)
+        est.publish_now()
+        live = est.summaries()
+        counts = {i.get_fully_qualified_name(): dict(i.counts) for i in suite.instruments}
+    finally:
+        if suite is not None:
+            suite.close()
+        rclpy.try_shutdown(context=context)
+    return live, counts
+
+
+@pytest.mark.slow
+def test_replay_of_a_recorded_demo_run_with_changes_gives_its_statistics(tmp_path):
+    from rclpy.parameter import Parameter
+
+    from gyro_nodes.replay import replay_bag
+
+    bag = tmp_path / 'run'
+    n = int(DURATION_S * RATE_HZ)
+    done = []
+
+    def make_tick(suite, est, n):
         pendulum = next(i for i in suite.instruments if i.model == 'gyropendulum')
         gen = next(g for g in suite.generators if g.get_namespace() == '/roitenberg')
-        n = int(DURATION_S * RATE_HZ)
-        done = []
 
         def tick():  # the changes, mid-run, from the executor thread
             if not done and gen.published >= n // 3:
@@ -67,15 +76,10 @@ def test_replay_of_a_recorded_demo_run_with_changes_gives_its_statistics(tmp_pat
                 assert est.set_parameters([Parameter('settle_s', value=2.0)])[0].successful
                 done.append('settle_s')
 
-        assert suite.run(timeout_s=300.0, on_tick=tick)
-        assert done == ['a_H', 'settle_s']
-        est.publish_now()
-        live = est.summaries()
-        counts = {i.get_fully_qualified_name(): dict(i.counts) for i in suite.instruments}
-    finally:
-        if suite is not None:
-            suite.close()
-        rclpy.try_shutdown(context=context)
+        return tick
+
+    live, counts = _record_demo(bag, 3, DURATION_S, make_tick, 300.0)
+    assert done == ['a_H', 'settle_s']
 
     res = replay_bag(bag, tmp_path / 'replayed')
     # the parameters came from the bag, with their changes
@@ -89,7 +93,7 @@ def test_replay_of_a_recorded_demo_run_with_changes_gives_its_statistics(tmp_pat
     for node, c in counts.items():
         assert res.instruments[node]['processed'] == c['processed'], node
         assert res.instruments[node]['restarts'] == c['restarts'], node
-    _compare(live, res.summaries)
+    assert_same_summaries(live, res.summaries)
     d = res.summaries['roitenberg/gyropendulum/alpha']
     # the theory is the changed pendulum's (a_H = 0.008), not the default one's
     assert d['theory_std'] != pytest.approx(2.089e-5, rel=1e-3)
@@ -102,29 +106,17 @@ def test_replay_of_a_run_whose_roll_changes_mid_run_gives_its_statistics(tmp_pat
     new theory; rivkin: a new seed, the same law): the instruments restart at the new
     stream's first sample and the estimator's statistics restart with the new roll; the
     replay takes each ``roll/params`` record at its stamp and gives the same numbers."""
-    import rclpy
-    from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from gyro_nodes.nodes.demo import demo_specs
-    from gyro_nodes.nodes.suite import InProcessSuite
     from gyro_nodes.replay import replay_bag
 
     duration_s = 300.0
     bag = tmp_path / 'run'
-    context = Context()
-    rclpy.init(context=context, args=[])
-    suite = None
-    try:
-        suite = InProcessSuite(
-            demo_specs(RATE_HZ, 5, duration_s, False, out=str(bag)), context, sim_time=True
-        )
-        assert suite.wait_ready(30.0)
-        est = suite.estimators[0]
-        assert suite.spin_until(lambda: est.recording_ready, 10.0)
+    n = int(duration_s * RATE_HZ)
+    done = []
+
+    def make_tick(suite, est, n):
         gens = {g.get_namespace(): g for g in suite.generators}
-        n = int(duration_s * RATE_HZ)
-        done = []
 
         def tick():  # the new streams, mid-run, from the executor thread
             if not done and gens['/roitenberg'].published >= n // 2:
@@ -135,22 +127,17 @@ def test_replay_of_a_run_whose_roll_changes_mid_run_gives_its_statistics(tmp_pat
                 assert gens['/rivkin'].set_parameters([Parameter('seed', value=11)])[0].successful
                 done.append('rivkin')
 
-        assert suite.run(timeout_s=400.0, on_tick=tick)
-        assert done == ['roitenberg', 'rivkin']
-        est.publish_now()
-        live = est.summaries()
-        counts = {i.get_fully_qualified_name(): dict(i.counts) for i in suite.instruments}
-        theory = {k: d['theory_std'] for k, d in live.items()}
-    finally:
-        if suite is not None:
-            suite.close()
-        rclpy.try_shutdown(context=context)
+        return tick
+
+    live, counts = _record_demo(bag, 5, duration_s, make_tick, 400.0)
+    assert done == ['roitenberg', 'rivkin']
+    theory = {k: d['theory_std'] for k, d in live.items()}
 
     res = replay_bag(bag, tmp_path / 'replayed')
     for node, c in counts.items():
         assert res.instruments[node]['processed'] == c['processed'], node
         assert res.instruments[node]['restarts'] == c['restarts'], node
-    _compare(live, res.summaries)
+    assert_same_summaries(live, res.summaries)
     # the statistics are those of the new streams alone: counted from the change on (the
     # new stream runs duration_s), the roitenberg theory the new variance's
     for name, d in res.summaries.items():
