@@ -533,3 +533,15 @@ def test_gate_block_equals_one_by_one():
     assert [g1.check(a, b) for a, b in zip(tt, x, strict=True)] == [
         REASONS[c] for c in g2.check_block(tt, x)[1]]
     assert g2.check_block(np.array([], dtype=np.int64), np.zeros(0))[0].size == 0
+
+
+def test_t_quantile_is_scipy_stats_t_ppf():
+    """The interval's t quantile is bit for bit ``scipy.stats.t.ppf(0.975, dof)``: the
+    statistics (and the bytes of every replayed ``/diagnostics``) do not depend on calling
+    ``scipy.special.stdtrit`` directly."""
+    from scipy.stats import t as student_t
+
+    from gyro_nodes.core.stats import _t975
+
+    for dof in range(1, 5001):
+        assert _t975(dof) == float(student_t.ppf(0.975, dof)), dof

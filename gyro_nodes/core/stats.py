@@ -392,9 +392,16 @@ class PairwiseMoments:
 
 @lru_cache(maxsize=256)
 def _t975(dof):
-    """Two-sided 95 % quantile of Student's t with ``dof`` degrees of freedom."""
-    from scipy.stats import t as student_t
-    return float(student_t.ppf(0.975, dof))
+    """Two-sided 95 % quantile of Student's t with ``dof`` degrees of freedom.
+
+    ``scipy.special.stdtrit``, the function ``scipy.stats.t.ppf`` evaluates (its
+    ``t._ppf``), called directly: the same float (checked against ``t.ppf`` for every
+    ``dof`` up to 5000 in ``tests/test_stats.py``) without importing ``scipy.stats``,
+    which costs about half a second of CPU on every replay and estimator start. Cached per
+    degrees of freedom: a channel asks for the same few ``dof`` at every publication.
+    """
+    from scipy.special import stdtrit
+    return float(stdtrit(dof, 0.975))
 
 
 def _positive(name, value):
