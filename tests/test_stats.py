@@ -545,3 +545,29 @@ def test_t_quantile_is_scipy_stats_t_ppf():
 
     for dof in range(1, 5001):
         assert _t975(dof) == float(student_t.ppf(0.975, dof)), dof
+
+
+@pytest.mark.parametrize('batch_s', [None, 2.0, 7.0])
+def test_window_cache_gives_the_summary_computed_afresh(batch_s):
+    """The window's kept prefix (``_window_cache``) changes no float: a summary after each
+    block, anchored at the last sample or later (the current bin may still grow after a
+    summary anchored past it, then by an anchor kept while the bins before it fill),
+    equals the one computed with the cache dropped before."""
+    rng = np.random.default_rng(11)
+    kept = ChannelStatistics(60.0, batch_s=batch_s, tau_bias_s=0.5)
+    fresh = ChannelStatistics(60.0, batch_s=batch_s, tau_bias_s=0.5)
+    t0, ahead = 0.0, 0.0
+    for step in range(400):
+        if step % 4 == 0:
+            ahead = t0 + 3.0  # kept over the next blocks, which fill the bins before it
+        n = int(rng.integers(1, 400))
+        t = t0 + np.cumsum(rng.uniform(0.001, 0.01, n))
+        if step % 37 == 5:
+            t += 30.0  # a gap: bins of the window left empty
+        x = 1e-3 + 1e-5 * rng.standard_normal(n)
+        t0 = float(t[-1])
+        for s in (kept, fresh):
+            s.update(t, x)
+        for now in (None, t0 + 0.2, t0 + 3.0, t0, max(ahead, t0)):
+            fresh._window_cache = None
+            assert kept.summary(now) == fresh.summary(now), (step, now)

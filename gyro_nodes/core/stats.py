@@ -561,6 +561,8 @@ class ChannelStatistics:
         self._rb_n = [0] * nb
         self._rb_m = [0.0] * nb
         self._rb_q = [0.0] * nb
+        self._rb_epoch = 0   # counts deposits into a bin before the current one
+        self._window_cache = None  # see _window_summary
         self._cur_bin = -1
         self._cur_batch = -1
         # the open leaf: Welford sums of the shifted samples of one (bin, batch) cell
@@ -687,6 +689,8 @@ class ChannelStatistics:
         self._extend_batches(ba)
         self._bn[ba], self._bm[ba], self._bq[ba] = _merge(self._bn[ba], self._bm[ba],
                                                           self._bq[ba], n, m, q)
+        if bi < self._cur_bin:
+            self._rb_epoch += 1  # a completed bin changed: the window cache is void
         k = bi % self.n_bins
         if self._rb_idx[k] == bi:
             self._rb_n[k], self._rb_m[k], self._rb_q[k] = _merge(
@@ -829,14 +833,36 @@ class ChannelStatistics:
         return out
 
     def _window_summary(self, rel_rate, dof, c):
+        """The ``window`` entry of :meth:`summary`, the window ending with bin ``c``.
+
+        The bins before the current one (``_cur_bin``) are complete: nothing is deposited
+        into them without counting it in ``_rb_epoch``. Their merge in index order and the
+        window's batches made of them are kept (``_window_cache``) for as long as the
+        window's first and last bins, the current bin, the group length and the epoch are
+        the same, i.e. for the ``bin_s`` of publications between two bins (10 at 1 Hz with
+        the default 10 s bins). The current bin is then merged onto the kept prefix: the
+        same merges in the same order as without the cache, so the same floats.
+        """
         lo = c - self.n_bins + 1
         # the bins lo..c in order of their index: bin b lives in slot b % n_bins
         nb, idx, rn, rm, rq = self.n_bins, self._rb_idx, self._rb_n, self._rb_m, self._rb_q
-        sel = [(b, b % nb) for b in range(max(lo, 0), c + 1)
-               if idx[b % nb] == b and rn[b % nb] > 0]
-        n, m, q = 0, 0.0, 0.0
-        for _, k in sel:
-            n, m, q = _merge(n, m, q, rn[k], rm[k], rq[k])
+        k = max(1, math.ceil(self._L / self.bin_s - 1e-9))
+        cur = self._cur_bin
+        key = (lo, c, cur, k, self._rb_epoch)
+        cache = self._window_cache
+        if cache is None or cache[0] != key:
+            done = [(b, b % nb) for b in range(max(lo, 0), min(c + 1, cur))
+                    if idx[b % nb] == b and rn[b % nb] > 0]
+            n, m, q = 0, 0.0, 0.0
+            for _, slot in done:
+                n, m, q = _merge(n, m, q, rn[slot], rm[slot], rq[slot])
+            cache = self._window_cache = [key, done, (n, m, q), None]
+        done, (n, m, q) = cache[1], cache[2]
+        rest = [(b, b % nb) for b in range(max(lo, 0, cur), c + 1)
+                if idx[b % nb] == b and rn[b % nb] > 0]
+        for _, slot in rest:
+            n, m, q = _merge(n, m, q, rn[slot], rm[slot], rq[slot])
+        sel = done + rest
         w = {'samples': n, 'mean': None, 'variance': None, 'std': None,
              'ci95_variance': None, 'ci95_variance_method': None,
              'window_s': self.window_s, 'bin_s': self.bin_s}
@@ -848,22 +874,29 @@ class ChannelStatistics:
         w['variance'] = var
         w['std'] = math.sqrt(var)
         # the window's own batches: groups of k whole bins inside the window, current excluded
-        k = max(1, math.ceil(self._L / self.bin_s - 1e-9))
-        groups = {}
-        for idx, slot in sel:
-            g = idx // k
-            if g * k >= lo and (g + 1) * k - 1 < c:
-                groups.setdefault(g, []).append(slot)
-        if len(groups) >= _MIN_BATCHES:
-            gn, gm, gq = [], [], []
-            for g in sorted(groups):
-                a = (0, 0.0, 0.0)
-                for slot in groups[g]:
-                    a = _merge(*a, self._rb_n[slot], self._rb_m[slot], self._rb_q[slot])
-                gn.append(a[0])
-                gm.append(a[1])
-                gq.append(a[2])
-            gn, gm, gq = np.array(gn, dtype=float), np.array(gm), np.array(gq)
+        groups = cache[3] if c == cur else None  # kept when made of completed bins only
+        if groups is None:
+            groups = {}
+            for idx, slot in sel:
+                g = idx // k
+                if g * k >= lo and (g + 1) * k - 1 < c:
+                    groups.setdefault(g, []).append(slot)
+            if len(groups) >= _MIN_BATCHES:
+                gn, gm, gq = [], [], []
+                for g in sorted(groups):
+                    a = (0, 0.0, 0.0)
+                    for slot in groups[g]:
+                        a = _merge(*a, self._rb_n[slot], self._rb_m[slot], self._rb_q[slot])
+                    gn.append(a[0])
+                    gm.append(a[1])
+                    gq.append(a[2])
+                groups = (np.array(gn, dtype=float), np.array(gm), np.array(gq))
+            else:
+                groups = ()
+            if c == cur:
+                cache[3] = groups
+        if groups:
+            gn, gm, gq = groups
             corr = self._bias_factor(k * self.bin_s, gn.size)
             if corr is not None:
                 se, _ = _batch_se(gn, gq / gn + (gm - m) ** 2, n)
