@@ -15,6 +15,21 @@ __all__ = ['key_values', 'exits_on_bag_errors', 'add_roll_arguments', 'roll_para
 PROG = 'gyro-errors'
 
 
+def _items(items, option):
+    """``(key, value)`` of each ``KEY=VALUE`` item, stripped; refuses an item without ``=``
+    or a key and a key given twice in ``option``."""
+    seen = set()
+    for item in items:
+        key, sep, value = item.partition('=')
+        key, value = key.strip(), value.strip()
+        if not sep or not key:
+            raise ParameterError(option, item, 'expected KEY=VALUE')
+        if key in seen:
+            raise ParameterError(key, value, f'given twice in {option}')
+        seen.add(key)
+        yield key, value
+
+
 def key_values(items, option, strings=()):
     """``['k=v', ...]`` -> dict; values are floats except the keys in ``strings``.
 
@@ -38,13 +53,7 @@ def key_values(items, option, strings=()):
         number.
     """
     out = {}
-    for item in items:
-        key, sep, value = item.partition('=')
-        key, value = key.strip(), value.strip()
-        if not sep or not key:
-            raise ParameterError(option, item, 'expected KEY=VALUE')
-        if key in out:
-            raise ParameterError(key, value, f'given twice in {option}')
+    for key, value in _items(items, option):
         if key in strings:
             out[key] = value
             continue
@@ -108,15 +117,7 @@ def roll_params(items, roll_file=None, option='--roll'):
                                  '(form: spectrum, variance: [...], ...)')
         for key, value in doc.items():
             out[str(key)] = _roll_value(str(key), value, roll_file)
-    seen = set()
-    for item in items:
-        key, sep, value = item.partition('=')
-        key, value = key.strip(), value.strip()
-        if not sep or not key:
-            raise ParameterError(option, item, 'expected KEY=VALUE')
-        if key in seen:
-            raise ParameterError(key, value, f'given twice in {option}')
-        seen.add(key)
+    for key, value in _items(items, option):
         out[key] = _roll_value(key, value, option)
     return out
 
