@@ -84,7 +84,21 @@ def ros_executor(ros_context):
     """
     from rclpy.executors import SingleThreadedExecutor
 
-    executor = SingleThreadedExecutor(context=ros_context)
+    yield from _executor_then_nodes(SingleThreadedExecutor(context=ros_context))
+
+
+@pytest.fixture
+def events_executor(ros_context):
+    """The executables' executor (the EventsExecutor) on ``ros_context``: the
+    single-threaded one rebuilds its wait set at every callback, too slow for several nodes
+    at 100 messages a second on a shared machine. Teardown as ``ros_executor``'s."""
+    from gyro_nodes.nodes._common import default_executor
+
+    yield from _executor_then_nodes(default_executor(ros_context))
+
+
+def _executor_then_nodes(executor):
+    """Yield ``executor``; then shut it down and destroy every node still added to it."""
     try:
         yield executor
     finally:

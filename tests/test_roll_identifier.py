@@ -45,23 +45,6 @@ def _percentiles(values):
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
-@pytest.fixture
-def events_executor(ros_context):
-    """The executables' executor (the EventsExecutor): the single-threaded one of the other
-    tests rebuilds its wait set at every callback, too slow for four nodes at 100 messages
-    a second on a shared machine. Teardown as ``events_executor``'s."""
-    from gyro_nodes.nodes._common import default_executor
-
-    executor = default_executor(ros_context)
-    try:
-        yield executor
-    finally:
-        nodes = executor.get_nodes()
-        executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-
-
 def _stream(ros_context, executor, spin_until, ns, with_estimator):
     """The identifier (window 300 s, refits every 100 s of stamps), a gyrostabilizer and,
     ``with_estimator``, the error estimator in one executor, fed the synthetic roll at 100
