@@ -128,8 +128,8 @@ def load_recorded(reader, types, ships, refused=None):
                 out[ns] = rec
             elif rec.rejected and refused is not None:
                 refused.setdefault(ns, rec)
-    for ns in out:
-        if refused is not None:
+    if refused is not None:  # a ship with records that parse on another topic is not one
+        for ns in out:
             refused.pop(ns, None)
     return out
 
