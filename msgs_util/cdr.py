@@ -100,13 +100,16 @@ def cdr_strings(parts, offset, texts):
     return offset
 
 
-_KEY_CDR = {}  # key str -> (its CDR string without the alignment, its length)
+_KEY_PADDED = {}  # key str -> its CDR string after each of the 4 alignment pads: (bytes, len)
 
 
 def cdr_key_values(parts, offset, pairs):
     """Append the CDR of ``(key, value)`` string pairs (``diagnostic_msgs/KeyValue``) to
-    ``parts``: :func:`cdr_strings` of ``key, value, key, value...``, the same bytes, with
-    the encoding of the keys kept (a status repeats its keys at every publication).
+    ``parts``: :func:`cdr_strings` of ``key, value, key, value...``, the same bytes.
+
+    A status repeats its keys at every publication (the estimator's 450 per message at
+    1 Hz), so each key's CDR string is kept once with each of the four alignment pads that
+    can precede it (a cache cleared past 4096 keys, so that it stays bounded).
 
     Returns
     -------
@@ -115,17 +118,18 @@ def cdr_key_values(parts, offset, pairs):
     """
     append = parts.append
     pack = _U32.pack
-    known = _KEY_CDR
+    known = _KEY_PADDED
     if len(known) > 4096:
         known.clear()
     for key, text in pairs:
-        cdr = known.get(key)
-        if cdr is None:
+        entry = known.get(key)
+        if entry is None:
             raw = key.encode('utf-8')
-            cdr = known[key] = (pack(len(raw) + 1) + raw + b'\x00', len(raw) + 5)
-        pad = -offset & 3
-        append(_PADS[pad] + cdr[0])
-        offset += pad + cdr[1]
+            cdr = pack(len(raw) + 1) + raw + b'\x00'
+            entry = known[key] = tuple((_PADS[p] + cdr, p + len(cdr)) for p in range(4))
+        data, n = entry[-offset & 3]
+        append(data)
+        offset += n
         raw = text.encode('utf-8')
         pad = -offset & 3
         append(_PADS[pad] + pack(len(raw) + 1) + raw + b'\x00')

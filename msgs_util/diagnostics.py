@@ -13,7 +13,7 @@ import math
 import struct
 from typing import NamedTuple
 
-from .cdr import ENCAPSULATION, cdr_strings
+from .cdr import ENCAPSULATION, cdr_key_values, cdr_strings
 
 __all__ = [
     'LEVELS',
@@ -123,41 +123,22 @@ def serialize_diagnostic_array(stamp_ns, statuses, frame_id=''):
     return b''.join(parts)
 
 
-_KEY_PADDED = {}  # key str -> its CDR string after each of the 4 alignment pads: (bytes, len)
-
-
 def _cdr_values(parts, offset, values):
-    """Append the CDR of the ``KeyValue`` s of ``values`` (``{key: value}``) to ``parts``.
-
-    The bytes of :func:`msgs_util.cdr.cdr_key_values` of ``(str(key), value_text(value))``,
-    in one loop: a status repeats its keys at every publication (the estimator's 450 per
-    message at 1 Hz), so each key's CDR string is kept once with each of the four alignment
-    pads that can precede it (a cache bounded like ``cdr_key_values``'s: cleared past 4096
-    keys), and a built-in float is formatted inline (``f'{value:.9g}'``, which is also
-    ``'nan'`` for every NaN, as :func:`value_text`). Returns the offset after the last
-    string.
-    """
-    append = parts.append
-    pack = _U32.pack
-    known = _KEY_PADDED
-    if len(known) > 4096:
-        known.clear()
-    for key, value in values.items():
-        if type(key) is not str:
-            key = str(key)
-        entry = known.get(key)
-        if entry is None:
-            raw = key.encode('utf-8')
-            cdr = pack(len(raw) + 1) + raw + b'\x00'
-            entry = known[key] = tuple((_PADS[p] + cdr, p + len(cdr)) for p in range(4))
-        data, n = entry[-offset & 3]
-        append(data)
-        offset += n
-        raw = (f'{value:.9g}' if type(value) is float else value_text(value)).encode('utf-8')
-        pad = -offset & 3
-        append(_PADS[pad] + pack(len(raw) + 1) + raw + b'\x00')
-        offset += pad + 5 + len(raw)
-    return offset
+    """Append the CDR of the ``KeyValue`` s of ``values`` (``{key: value}``) to ``parts``
+    (:func:`msgs_util.cdr.cdr_key_values` of ``(str(key), value_text(value))``; a built-in
+    float is formatted inline, ``f'{value:.9g}'``, which is :func:`value_text`'s text for it,
+    ``'nan'`` for every NaN included). Returns the offset after the last string."""
+    return cdr_key_values(
+        parts,
+        offset,
+        (
+            (
+                key if type(key) is str else str(key),
+                f'{value:.9g}' if type(value) is float else value_text(value),
+            )
+            for key, value in values.items()
+        ),
+    )
 
 
 def serialize_float64_multi_array(data, labels):
