@@ -38,7 +38,6 @@ import os
 import struct
 import threading
 import time
-import zlib
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import NamedTuple
@@ -46,11 +45,11 @@ from typing import NamedTuple
 import mcap
 import numpy as np
 import yaml
+from isal.isal_zlib import crc32
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
@@ -107,6 +106,24 @@ _MESSAGE_HEAD = np.dtype(
     ]
 )
 _MESSAGE_RECORD = struct.Struct('<BQHIQQ')
+# A Chunk record up to its compression string: opcode, length, message start and end times,
+# uncompressed size, uncompressed CRC, length of the compression name.
+_CHUNK_HEAD = struct.Struct('<BQQQQII')
+
+
+def _message_records(length):
+    """The dtype of Message records whose data is ``length`` bytes: the fixed head of
+    :data:`_MESSAGE_HEAD`, then ``data``, packed (``31 + length`` bytes a record)."""
+    dtype = _MESSAGE_RECORDS.get(length)
+    if dtype is None:
+        fields = [(name, _MESSAGE_HEAD.fields[name][0]) for name in _MESSAGE_HEAD.names]
+        dtype = np.dtype(fields + [('data', 'u1', (length,))])
+        if len(_MESSAGE_RECORDS) < 256:
+            _MESSAGE_RECORDS[length] = dtype
+    return dtype
+
+
+_MESSAGE_RECORDS = {}
 _INDEX_HEAD = struct.Struct('<BQHI')
 
 
@@ -620,13 +637,14 @@ class BagWriter:
 
     def _put(self, data):
         """Write all of ``data`` at the end of the open file."""
-        view = memoryview(data)
+        view = memoryview(data).cast('B')
+        size = view.nbytes
         while view:
             n = self._stream.write(view)
             if n is None:  # a non-blocking raw file that would block: not a file system
                 raise OSError('the file took no bytes')
             view = view[n:]
-        self._file.size += len(data)
+        self._file.size += size
 
     def _sync(self):
         self._stream.flush()
@@ -697,15 +715,13 @@ class BagWriter:
             g.write(out)
         after += out.end()
         self._put(head + before)
-        crc = zlib.crc32(before)
+        crc = crc32(before)
         for block in self._spilled_indexes():
             self._put(block)
-            crc = zlib.crc32(block, crc)
+            crc = crc32(block, crc)
         tail = bytes(self._index_tail)
-        crc = zlib.crc32(after, zlib.crc32(tail, crc))
-        crc = zlib.crc32(
-            struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offsets_start), crc
-        )
+        crc = crc32(after, crc32(tail, crc))
+        crc = crc32(struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start, offsets_start), crc)
         footer = RecordBuilder()
         Footer(
             summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc
@@ -1186,40 +1202,53 @@ class BagWriter:
         return total
 
     def _write_chunk(self, parts):
-        """Write one chunk of the records of ``parts`` [(channel id, times, rows)], indexed."""
-        records = []
+        """Write one chunk of the records of ``parts`` [(channel id, times, rows)], indexed.
+
+        The records are laid out in one buffer that each byte is written to once: a rows
+        array is viewed as records of one length (the fixed head, then the row) and filled
+        field by field; a list of payloads is packed and copied in. The buffer is what is
+        compressed and checked, without a copy into ``bytes``.
+        """
+        lengths = [
+            t.size * (31 + rows.shape[1])
+            if isinstance(rows, np.ndarray)
+            else 31 * t.size + sum(map(len, rows))
+            for _, t, rows in parts
+        ]
+        buffer = np.empty(sum(lengths), dtype=np.uint8)
         indexes = {}
         offset = 0
-        for channel_id, t, rows in parts:
+        for (channel_id, t, rows), size in zip(parts, lengths):
             n = t.size
+            segment = buffer[offset : offset + size]
             if isinstance(rows, np.ndarray):
                 length = rows.shape[1]
-                head = np.empty(n, dtype=_MESSAGE_HEAD)
-                head['opcode'] = 0x05
-                head['length'] = 22 + length
-                head['channel_id'] = channel_id
-                head['sequence'] = 0
-                head['log_time'] = t
-                head['publish_time'] = t
-                block = np.empty((n, 31 + length), dtype=np.uint8)
-                block[:, :31] = head.view(np.uint8).reshape(n, 31)
-                block[:, 31:] = rows
-                records.append(block.tobytes())
+                records = segment.view(_message_records(length))
+                records['opcode'] = 0x05
+                records['length'] = 22 + length
+                records['channel_id'] = channel_id
+                records['sequence'] = 0
+                records['log_time'] = t
+                records['publish_time'] = t
+                records['data'] = rows
                 starts = offset + np.arange(n, dtype=np.uint64) * np.uint64(31 + length)
-                offset += n * (31 + length)
             else:
                 starts = np.empty(n, dtype=np.uint64)
+                packed = []
+                position = offset
                 for k, data in enumerate(rows):
-                    starts[k] = offset
-                    records.append(
+                    starts[k] = position
+                    packed.append(
                         _MESSAGE_RECORD.pack(
                             0x05, 22 + len(data), channel_id, 0, int(t[k]), int(t[k])
                         )
                     )
-                    records.append(data)
-                    offset += 31 + len(data)
+                    packed.append(data)
+                    position += 31 + len(data)
+                segment[:] = np.frombuffer(b''.join(packed), dtype=np.uint8)
             indexes[channel_id] = (t, starts)
-        self._emit_chunk(b''.join(records), indexes)
+            offset += size
+        self._emit_chunk(buffer, indexes)
 
     def _close_chunk(self):
         """Build the chunk of the messages queued by :meth:`write` and write it."""
@@ -1252,8 +1281,8 @@ class BagWriter:
         self._chunk_min_ns = self._chunk_max_ns = None
 
     def _emit_chunk(self, data, indexes):
-        """Compress ``data`` (the records), write the chunk and its message indexes, sync;
-        then count its messages in the open file."""
+        """Compress ``data`` (the records, bytes-like), write the chunk and its message
+        indexes, sync; then count its messages in the open file."""
         first = min(int(t[0]) for t, _ in indexes.values())
         last = max(int(t[-1]) for t, _ in indexes.values())
         if self._compression == 'zstd':
@@ -1265,18 +1294,22 @@ class BagWriter:
         else:
             compressed = data
         compression = '' if self._compression == 'none' else self._compression
-        builder = RecordBuilder()
-        Chunk(
-            compression=compression,
-            data=compressed,
-            message_start_time=first,
-            message_end_time=last,
-            uncompressed_crc=zlib.crc32(data),
-            uncompressed_size=len(data),
-        ).write(builder)
-        chunk_record = builder.end()
+        size, stored = memoryview(data).nbytes, memoryview(compressed).nbytes
+        # the Chunk record (https://mcap.dev/spec#chunk-op0x06), its records last
+        name = compression.encode()
+        head = _CHUNK_HEAD.pack(
+            Opcode.CHUNK,
+            8 + 8 + 8 + 4 + 4 + len(name) + 8 + stored,
+            first,
+            last,
+            size,
+            crc32(data),
+            len(name),
+        )
+        head += name + struct.pack('<Q', stored)
+        chunk_length = len(head) + stored
         chunk_start = self._file.size
-        index_start = chunk_start + len(chunk_record)
+        index_start = chunk_start + chunk_length
         index_offsets = {}
         index_records = []
         position = index_start
@@ -1293,7 +1326,9 @@ class BagWriter:
             index_offsets[channel_id] = position
             position += len(record)
             index_records.append(record)
-        self._put(chunk_record + b''.join(index_records))
+        self._put(head)
+        self._put(compressed)
+        self._put(b''.join(index_records))
         self._sync()
         # the chunk is in the file: count it
         self._index_chunk(
@@ -1301,12 +1336,12 @@ class BagWriter:
                 message_start_time=first,
                 message_end_time=last,
                 chunk_start_offset=chunk_start,
-                chunk_length=len(chunk_record),
+                chunk_length=chunk_length,
                 message_index_offsets=index_offsets,
                 message_index_length=position - index_start,
                 compression=compression,
-                compressed_size=len(compressed),
-                uncompressed_size=len(data),
+                compressed_size=stored,
+                uncompressed_size=size,
             )
         )
         info = self._file

@@ -325,6 +325,49 @@ def test_write_many_chunks_by_log_time_and_size(tmp_path):
     assert all(c.uncompressed_size <= 10_000 + 200 for c in chunks) and len(chunks) >= 9
 
 
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_write_many_chunk_records_are_the_mcap_librarys(tmp_path, compression):
+    # The writer packs Chunk records itself (one buffer, no copies); the mcap library's
+    # Chunk.write of the same fields and records, and its CRC-checking reader, are the
+    # reference: rows of two lengths and a list of payloads of odd lengths in one chunk.
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    t = T0 + np.arange(300, dtype=np.int64) * STEP
+    rows = encode_joint_state_batch(t, ['a', 'b'], np.arange(600.0).reshape(300, 2))
+    rows3 = encode_joint_state_batch(t, ['a', 'bb', 'c'], np.ones((300, 3)))
+    odd = [bytes(rows[k, : 40 + k % 7]) for k in range(0, 300, 10)]
+    with BagWriter(
+        tmp_path / 'b', compression=compression, chunk_duration_ns=None, fsync=False
+    ) as bag:
+        for topic in ('/j', '/k', '/l'):
+            bag.add_topic(topic, 'sensor_msgs/msg/JointState')
+        bag.write_many([('/j', t, rows), ('/k', t, rows3), ('/l', t[::10], odd)])
+    data = (tmp_path / 'b' / 'b_0.mcap').read_bytes()
+    with open(tmp_path / 'b' / 'b_0.mcap', 'rb') as f:
+        summary = make_reader(f).get_summary()
+    (index,) = summary.chunk_indexes
+    start, length = index.chunk_start_offset, index.chunk_length
+    with open(tmp_path / 'b' / 'b_0.mcap', 'rb') as f:
+        (chunk,) = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    builder = RecordBuilder()
+    chunk.write(builder)
+    assert data[start : start + length] == builder.end()
+    assert chunk.compression == ('' if compression == 'none' else compression)
+    assert chunk.uncompressed_crc != 0  # so that validate_crcs below checks it
+    with open(tmp_path / 'b' / 'b_0.mcap', 'rb') as f:
+        got = [
+            (c.topic, m.log_time, m.data)
+            for _, c, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)
+        ]
+    assert sorted(got) == sorted(
+        [('/j', int(x), bytes(r)) for x, r in zip(t, rows)]
+        + [('/k', int(x), bytes(r)) for x, r in zip(t, rows3)]
+        + [('/l', int(x), r) for x, r in zip(t[::10], odd)]
+    )
+
+
 def test_write_many_refusals(tmp_path):
     with BagWriter(tmp_path / 'b') as bag:
         bag.add_topic('/j', 'sensor_msgs/msg/JointState')
