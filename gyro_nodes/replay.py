@@ -492,24 +492,25 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                            custom_data={'gyro_nodes': 'replay'}, **(split or {}))
         output = _Output(writer)
         try:
-            _write_records(output, reader, ships, plans, est_node)
-            for rec in {r.topic: r for r in recorded.values()}.values():   # as recorded
-                output.topic(rec.topic, _STRING, _qos_of(reader, rec.topic, _QOS_LATCHED))
-                output.add(rec.topic, [t for t, _ in rec.raw], [d for _, d in rec.raw])
-            output.flush()
-            if copy_input:
+            with writer.adding_topics():  # one metadata.yaml for all (BagWriter)
+                _write_records(output, reader, ships, plans, est_node)
+                for rec in {r.topic: r for r in recorded.values()}.values():   # as recorded
+                    output.topic(rec.topic, _STRING, _qos_of(reader, rec.topic, _QOS_LATCHED))
+                    output.add(rec.topic, [t for t, _ in rec.raw], [d for _, d in rec.raw])
+                output.flush()
+                if copy_input:
+                    for ship in ships.values():
+                        output.topic(ship.imu_topic, _IMU, _qos_of(reader, ship.imu_topic))
+                        if ship.params_topic:
+                            output.topic(ship.params_topic, _STRING,
+                                         _qos_of(reader, ship.params_topic, _QOS_LATCHED))
                 for ship in ships.values():
-                    output.topic(ship.imu_topic, _IMU, _qos_of(reader, ship.imu_topic))
-                    if ship.params_topic:
-                        output.topic(ship.params_topic, _STRING,
-                                     _qos_of(reader, ship.params_topic, _QOS_LATCHED))
-            for ship in ships.values():
-                for model in ship.instruments:
-                    output.topic(f'{ship.ns}/{model}/output', _JOINT_STATE, _QOS_DATA)
-            output.topic('/diagnostics', _DIAGNOSTICS, _QOS_DEFAULT)
-            for inp in estimator.inputs.values():
-                for ch in inp.channels:
-                    output.topic(f'/estimator/{inp.label}/{ch}', _STATS, _QOS_DEFAULT)
+                    for model in ship.instruments:
+                        output.topic(f'{ship.ns}/{model}/output', _JOINT_STATE, _QOS_DATA)
+                output.topic('/diagnostics', _DIAGNOSTICS, _QOS_DEFAULT)
+                for inp in estimator.inputs.values():
+                    for ch in inp.channels:
+                        output.topic(f'/estimator/{inp.label}/{ch}', _STATS, _QOS_DEFAULT)
 
             state = {'next_pub': None, 'last_pub': None, 'last_t': None, 'first_t': None,
                      'count': 0}

@@ -29,6 +29,7 @@ SIGKILL loses at most the chunk it was filling; :func:`msgs_util.recover_bag` re
 complete bag from the rest.
 """
 
+import contextlib
 import datetime
 import errno
 import heapq
@@ -536,6 +537,8 @@ class BagWriter:
         self._active = set()  # ids of the threads inside write/add_topic/flush
         self._close_pending = False
         self._closed = False
+        self._topics_deferred = 0  # depth of adding_topics blocks
+        self._topics_unlisted = False  # topics added in them, not in metadata.yaml yet
         self.error = None  # the OSError that stopped the recording
         self.removed = []  # _FileInfo of the files removed by retention
         self._schemas = {}  # schema id -> Schema record
@@ -989,8 +992,40 @@ class BagWriter:
                     'type_description_hash': type_hash,
                 }
             )
-            self._guarded(lambda: self._write_metadata_yaml(durable=True))
+            if self._topics_deferred:
+                self._topics_unlisted = True
+            else:
+                self._guarded(lambda: self._write_metadata_yaml(durable=True))
             return channel_id
+
+    @contextlib.contextmanager
+    def adding_topics(self):
+        """A block of :meth:`add_topic` calls that rewrites ``metadata.yaml`` once, at its end.
+
+        Each :meth:`add_topic` outside such a block rewrites ``metadata.yaml`` (durably), so
+        that a process killed right after it leaves the topic listed; a YAML dump of every
+        topic each time costs about 25 ms for the replay's 18 topics, 0.45 s in all. Inside
+        the block the topics are in the file's Channel records at once and in
+        ``metadata.yaml`` when the (outermost) block ends, or when the bag is closed first.
+
+        Examples
+        --------
+        >>> with writer.adding_topics():  # doctest: +SKIP
+        ...     for name in names:
+        ...         writer.add_topic(name, 'sensor_msgs/msg/JointState')
+        """
+        with self._operation():
+            self._topics_deferred += 1
+        try:
+            yield self
+        finally:
+            with self._lock:
+                self._topics_deferred -= 1
+                due = not self._topics_deferred and self._topics_unlisted
+            if due and not self._closed:
+                with self._operation():
+                    self._topics_unlisted = False
+                    self._guarded(lambda: self._write_metadata_yaml(durable=True))
 
     # -- writing --
 

@@ -305,6 +305,34 @@ def test_metadata_yaml_exists_while_recording(tmp_path):
     assert read_metadata_yaml(tmp_path / 'live')['message_count'] == 1
 
 
+def _listed(path):
+    return [
+        t['topic_metadata']['name'] for t in read_metadata_yaml(path)['topics_with_message_count']
+    ]
+
+
+def test_adding_topics_lists_them_once_at_the_end(tmp_path):
+    bag = BagWriter(tmp_path / 'b', fsync=False)
+    with bag.adding_topics():
+        bag.add_topic('/a', 'std_msgs/msg/String')
+        with bag.adding_topics():  # nested: the outermost block writes
+            bag.add_topic('/b', 'std_msgs/msg/String')
+        assert _listed(tmp_path / 'b') == []
+        bag.write('/a', message_class('std_msgs/msg/String')(data='x'), 5)
+    assert _listed(tmp_path / 'b') == ['/a', '/b']
+    bag.add_topic('/c', 'std_msgs/msg/String')  # outside a block: at once
+    assert _listed(tmp_path / 'b') == ['/a', '/b', '/c']
+    with bag.adding_topics():  # the bag closed inside the block lists every topic
+        bag.add_topic('/d', 'std_msgs/msg/String')
+        bag.close()
+    assert _listed(tmp_path / 'b') == ['/a', '/b', '/c', '/d']
+    with RosbagsReader(tmp_path / 'b') as r:
+        assert sorted(c.topic for c in r.connections) == ['/a', '/b', '/c', '/d']
+    with pytest.raises(ValueError, match='closed'):
+        with bag.adding_topics():
+            pass
+
+
 def test_qos_from_rclpy_profiles(tmp_path):
     from rclpy.qos import qos_profile_sensor_data
 
