@@ -49,6 +49,7 @@ This module imports rclpy only to serialize the few diagnostics messages.
 """
 
 import fnmatch
+import functools
 import json
 import math
 import os
@@ -343,6 +344,27 @@ def _rows(payloads):
     return [bytes(p) for p in payloads]
 
 
+def _one_blas_thread(function):
+    """Run ``function`` with BLAS on one thread (``threadpoolctl``), restored after.
+
+    A replay is one thread of many small array operations; its few BLAS calls of any size
+    (the compass theory's Kronecker-sum solve, about 250 unknowns) on several BLAS threads
+    spin while the other core is busy: measured on the 2-core machine beside another job,
+    a 15-minute replay took 4.8-5.6 s of CPU time with the default threads and 3.7-4.0 s
+    with one (bench_replay.py).
+    """
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api='blas'):
+            return function(*args, **kwargs)
+
+    return wrapper
+
+
+@_one_blas_thread
 def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=None,
                roll=None, publish_hz=None, copy_input=False, chunk_s=1.0, block=65536,
                progress=None, split=None, stop=None, reidentify=False):
@@ -485,10 +507,11 @@ def replay_bag(bag, out, *, imu_topic=None, axis=None, models=None, param_file=N
                     (after.get(label), _settings_change(estimator, ships, label, values, changed)))
         _sort_changes(est_changes)
 
-        # zstd level 1 and metadata.yaml rewritten every 30 s of wall time (not 1 s): the
-        # bag is as standard, its writing cheaper (README, Bags; bench_replay.py)
+        # zstd level -1 (its fast mode: 2-3 % larger than level 1, a quarter less time) and
+        # metadata.yaml rewritten every 30 s of wall time (not 1 s): the bag is as
+        # standard, its writing cheaper (README, Bags; bench_replay.py)
         writer = BagWriter(out, chunk_duration_ns=_chunk_ns(chunk_s), fsync=False,
-                           compression_level=1, metadata_period_ns=30 * _NS,
+                           compression_level=-1, metadata_period_ns=30 * _NS,
                            custom_data={'gyro_nodes': 'replay'}, **(split or {}))
         output = _Output(writer)
         try:

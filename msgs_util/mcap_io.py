@@ -387,8 +387,9 @@ class BagWriter:
         Chunk compression.
     compression_level : int, optional
         The zstd level (default zstandard's, 3); e.g. 1 for bulk writers that trade 3 %
-        of size for a third less compression time (the offline replay). Any level gives a
-        standard zstd chunk.
+        of size for a third less compression time, or zstd's fast levels (negative: -1
+        is another quarter faster than 1 for 2-3 % more size; the offline replay). Any
+        level gives a standard zstd chunk.
     fsync : bool, optional
         Call ``os.fsync`` after each chunk (on by default; the crash-safety promise rests
         on it for power loss, not for a killed process).
