@@ -277,7 +277,9 @@ def decode_imu(buf):
 class ImuBatch(NamedTuple):
     """Many Imu messages as arrays, time-major (``n`` messages first).
 
-    Quaternions are ``(x, y, z, w)``; covariances are row-major 3x3 flattened to 9.
+    Quaternions are ``(x, y, z, w)``; covariances are row-major 3x3 flattened to 9. From
+    :func:`decode_imu_batch` the float arrays are read-only views into the payload bytes
+    (copy one to change it).
     """
 
     stamp_ns: np.ndarray  # (n,) int64
@@ -305,6 +307,7 @@ def decode_imu_batch(payloads, frame_ids=True):
     Returns
     -------
     ImuBatch
+        Its float arrays are read-only views of ``payloads`` (or of their joined bytes).
 
     Raises
     ------
@@ -369,7 +372,11 @@ def decode_imu_batch(payloads, frame_ids=True):
             starts = np.arange(n, dtype=np.int64) * int(lengths[0])
         window = np.lib.stride_tricks.sliding_window_view(buf, 8 * IMU_DOUBLES)
         values = window[starts + first].view('<f8')
-    fields = [np.ascontiguousarray(values[:, j:k]) for _, j, k in IMU_FIELDS]
+    # views, not copies: a reader of the roll uses 8 of the 37 doubles (decoding an hour
+    # at 1 kHz copied 1 GB of strided columns, 0.46 s of a 13 s replay); read-only, as
+    # they alias the payloads
+    values.flags.writeable = False
+    fields = [values[:, j:k] for _, j, k in IMU_FIELDS]
     names = None
     if frame_ids:
         names = [

@@ -2049,7 +2049,9 @@ class BagReader:
         message but its bytes; other bags go through :meth:`read_raw`. With ``rows``, a
         run whose messages have one length ``L`` (a fixed layout, as the roll's Imu) comes
         as an ``(n, L)`` uint8 array instead, gathered from the chunk with no Python object
-        per message at all (``decode_imu_batch`` and ``BagWriter.write_many`` take it).
+        per message at all (``decode_imu_batch`` and ``BagWriter.write_many`` take it); a
+        run of records that follow one another in the chunk is a read-only strided view of
+        the chunk's bytes, not a copy.
 
         Raises
         ------
@@ -2094,11 +2096,22 @@ class BagReader:
                 buf = data[k]
                 size = int(length[a])
                 if rows and (length[a:b] == size).all():
+                    s = start[a:b]
+                    step = int(s[1] - s[0]) if b - a > 1 else size
+                    if step >= size and (b - a < 3 or (np.diff(s) == step).all()):
+                        # records one after another (as a writer lays them out): a strided
+                        # view of the chunk, no copy
+                        yield (
+                            names[int(channel[a])],
+                            log_time[a:b],
+                            np.ndarray((b - a, size), np.uint8, buf, int(s[0]), (step, 1)),
+                        )
+                        continue
                     if (k, size) not in views:
                         views[k, size] = np.lib.stride_tricks.sliding_window_view(
                             np.frombuffer(buf, dtype=np.uint8), size
                         )
-                    yield names[int(channel[a])], log_time[a:b], views[k, size][start[a:b]]
+                    yield names[int(channel[a])], log_time[a:b], views[k, size][s]
                     continue
                 payloads = [buf[i:j] for i, j in zip(start[a:b].tolist(), end[a:b].tolist())]
                 yield names[int(channel[a])], log_time[a:b], payloads

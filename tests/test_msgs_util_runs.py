@@ -79,6 +79,41 @@ def test_runs_as_rows_are_the_same_messages(which, tmp_path):
                 np.testing.assert_array_equal(got.stamp_ns, want.stamp_ns)
 
 
+def test_rows_are_views_of_adjacent_records_and_copies_of_scattered_ones(tmp_path):
+    # Records of a run at one stride in the chunk come as a strided read-only view of it
+    # (adjacent ones, or every other one); a run whose records lie at irregular distances
+    # (here /a's records among some of /b's in the file, not in time) is gathered into
+    # a copy. Both are the messages.
+    t = np.arange(1, 101, dtype=np.int64) * 1_000_000
+    rows = roll_to_imu_batch(t, np.linspace(0, 1, t.size), np.ones(t.size), 'imu')
+    with BagWriter(tmp_path / 'b', fsync=False, chunk_duration_ns=None) as w:
+        w.add_topic('/a', 'sensor_msgs/msg/Imu')
+        w.add_topic('/b', 'sensor_msgs/msg/Imu')
+        for k in range(50):  # file order a0 b50 a1 a2 b51 a3...; log order a0..a49 b50..
+            w.write('/a', bytes(rows[k]), int(t[k]))
+            if k % 3 == 0:
+                w.write('/b', bytes(rows[50 + k]), int(t[50 + k]))
+        for k in range(50):
+            w.write('/b', bytes(rows[50 + k]), int(t[50 + k]) + 1)  # then every other
+            w.write('/a', bytes(rows[k]), int(t[k]) + 10**8)
+        w.write_many([('/a', t + 10**9, rows)])
+    with BagReader(tmp_path / 'b') as r:
+        expected = [(m.topic, m.log_time_ns, bytes(m.data)) for m in r.read_raw()]
+        runs = list(r.read_raw_runs(rows=True))
+    assert _flat(runs) == expected
+    assert [(topic, len(p)) for topic, _, p in runs][:2] == [('/a', 50), ('/b', 67)]
+    assert [(topic, len(p)) for topic, _, p in runs][-2:] == [('/a', 50), ('/a', 100)]
+    scattered, strided, adjacent = runs[0][2], runs[-2][2], runs[-1][2]
+    assert scattered.flags.writeable and scattered.flags.c_contiguous  # a gathered copy
+    for view in (strided, adjacent):
+        assert not view.flags.writeable and not view.flags.owndata
+    assert strided.strides[0] == 2 * adjacent.strides[0]
+    for p, k in ((scattered, slice(0, 50)), (strided, slice(0, 50)), (adjacent, slice(None))):
+        np.testing.assert_array_equal(
+            decode_imu_batch(p).orientation, decode_imu_batch(rows[k]).orientation
+        )
+
+
 def test_message_table_is_chunk_records(tmp_path):
     bag = _mixed_bag(tmp_path / 'mixed')
     mcap = next(bag.glob('*.mcap'))
