@@ -201,6 +201,14 @@ def test_signals_are_read_with_their_stride():
     k.run_window(np.zeros(2), np.zeros(4), (roll[::-2, 0].copy(), roll[::-2, 1].copy()),
                  ((y2, 0, 2),))
     assert np.array_equal(y, y2)
+    # unaligned columns, as decode_imu_batch's views of CDR rows of 361 bytes are
+    raw = np.zeros(300 * 361 + 1, dtype=np.uint8)
+    cols = raw[1:].reshape(300, 361)[:, 3 : 3 + 16].view('<f8')
+    cols[...] = roll
+    assert not cols.flags.aligned
+    y3 = np.empty((300, 2))
+    k.run_window(np.zeros(2), np.zeros(4), (cols[:, 0], cols[:, 1]), ((y3, 0, 2),))
+    assert np.array_equal(y3, outs[1])
 
 
 # -- the normal sampler -------------------------------------------------------------------

@@ -324,8 +324,10 @@ class CompiledPass:
             raise ValueError('this pass has a noise input')
         self._state(x, self.n, 'x')
         self._state(win, self.m, 'win')
-        # any stride will do (the columns of a roll block are read in place)
+        # any stride of whole doubles will do (the columns of a roll block are read in
+        # place); an unaligned view (a column of decoded CDR rows) is copied first
         sigs = tuple(np.asarray(s, dtype=float).reshape(-1) for s in sigs)
+        sigs = tuple(s if s.flags.aligned else s.copy() for s in sigs)
         q = self.window or 0
         if len(sigs) != q or len({s.size for s in sigs}) > 1:
             raise ValueError(f'give {q} signals of one length')
