@@ -25,7 +25,6 @@ from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
-    ChunkIndex,
     Footer,
     Header,
     MessageIndex,
@@ -286,9 +285,73 @@ def read_footer(stream, size):
     return parse_record(Footer, data[9:FOOTER_RECORD_SIZE])
 
 
+class ChunkRef:
+    """What a reader keeps of a ChunkIndex record: where the chunk is, its time range and
+    the channels it holds (``channels``, a frozenset shared by the chunks with the same
+    ones; empty when the record lists no message indexes).
+
+    A day of recording has about 87 000 chunks: as mcap ``ChunkIndex`` objects (a dict of
+    offsets each) they took 1.3 KB a chunk and most of the time to open a bag; these take
+    about 0.2 KB. The layout is https://mcap.dev/spec#chunk-index-op0x08.
+    """
+
+    __slots__ = (
+        'message_start_time',
+        'message_end_time',
+        'chunk_start_offset',
+        'chunk_length',
+        'channels',
+    )
+
+    def __init__(self, start, end, offset, length, channels):
+        self.message_start_time = start
+        self.message_end_time = end
+        self.chunk_start_offset = offset
+        self.chunk_length = length
+        self.channels = channels
+
+    def __repr__(self):
+        return (
+            f'ChunkRef({self.message_start_time}, {self.message_end_time}, '
+            f'{self.chunk_start_offset}, {self.chunk_length}, {sorted(self.channels)})'
+        )
+
+
+_CHUNK_INDEX_HEAD = struct.Struct('<QQQQI')  # times, offset, length, byte length of the map
+
+
+def parse_chunk_ref(body, shared):
+    """The :class:`ChunkRef` of a ChunkIndex record body; ``shared`` maps the channel ids
+    of a message-index map (as bytes, in the map's order) and each frozenset of them to
+    the one frozenset object of those channels (filled as it goes)."""
+    n = len(body)
+    if n < _CHUNK_INDEX_HEAD.size:
+        raise RecordError('ChunkIndex record is malformed (shorter than its fixed fields)')
+    start, end, offset, length, map_length = _CHUNK_INDEX_HEAD.unpack_from(body, 0)
+    pos = _CHUNK_INDEX_HEAD.size
+    if map_length % 10 or pos + map_length + 12 > n:
+        raise RecordError('ChunkIndex record is malformed (its message index map)')
+    ids = bytes(body[pos : pos + map_length : 10]) + bytes(body[pos + 1 : pos + map_length : 10])
+    pos += map_length + 8  # and the message index length
+    (name_length,) = struct.unpack_from('<I', body, pos)
+    pos += 4
+    if pos + name_length + 16 != n:
+        raise RecordError('ChunkIndex record is malformed (its compression and sizes)')
+    try:
+        bytes(body[pos : pos + name_length]).decode('utf-8')
+    except UnicodeDecodeError:
+        raise RecordError('ChunkIndex record is malformed (UnicodeDecodeError)') from None
+    channels = shared.get(ids)  # keyed by the channel ids' bytes (low bytes, high bytes)
+    if channels is None:
+        half = len(ids) // 2
+        channels = frozenset(ids[k] | ids[half + k] << 8 for k in range(half))
+        channels = shared[ids] = shared.setdefault(channels, channels)  # one object a set
+    return ChunkRef(start, end, offset, length, channels)
+
+
 @dataclass
 class Summary:
-    """The summary section of a finished file."""
+    """The summary section of a finished file (its chunk indexes as :class:`ChunkRef`)."""
 
     schemas: dict = field(default_factory=dict)
     channels: dict = field(default_factory=dict)
@@ -325,6 +388,7 @@ def read_summary(stream, size, footer):
         if crc != footer.summary_crc:
             raise RecordError('summary CRC mismatch: the summary section is corrupted')
     pos = 0
+    shared = {}  # message-index maps -> channel sets (ChunkRef)
     while pos < len(data):
         if pos + 9 > len(data):
             raise RecordError('the summary section ends inside a record header')
@@ -342,7 +406,7 @@ def read_summary(stream, size, footer):
         elif opcode == Opcode.STATISTICS:
             summary.statistics = parse_record(Statistics, body)
         elif opcode == Opcode.CHUNK_INDEX:
-            summary.chunk_indexes.append(parse_record(ChunkIndex, body))
+            summary.chunk_indexes.append(parse_chunk_ref(body, shared))
         elif opcode == Opcode.METADATA_INDEX:
             summary.metadata_indexes.append(parse_record(MetadataIndex, body))
         pos = end

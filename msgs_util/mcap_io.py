@@ -1915,8 +1915,8 @@ class BagReader:
                 continue
             if (
                 channel_ids is not None
-                and index.message_index_offsets
-                and not channel_ids.intersection(index.message_index_offsets)
+                and index.channels
+                and channel_ids.isdisjoint(index.channels)
             ):
                 continue
             if group and index.message_start_time > group_end:

@@ -251,3 +251,59 @@ def test_a_sidecar_that_cannot_be_written_stops_the_recording_cleanly(tmp_path):
     assert chunk_indexes == _chunk_indexes_from_the_data(path)
     # the buffer held what it could: the chunks before the first spill, all of them
     assert 0 < len(chunk_indexes) <= 1000 // 200
+
+
+def test_the_reader_keeps_each_chunk_index_small_and_as_mcap_reads_it(tmp_path):
+    """BagReader keeps of each ChunkIndex record its time range, place and channel set
+    (:class:`msgs_util._records.ChunkRef`), the same values as ``mcap``'s ChunkIndex. Kept
+    as mcap's objects, 18-topic chunks took 1.3 KB each (measured with the former reader);
+    the bound is 400 bytes: four ints, a slotted object and a list slot come to about 200,
+    the channel sets are shared."""
+    from msgs_util import _records
+
+    bag = _writer(tmp_path / 'bag')
+    _write_chunks(bag, 0, 3000)
+    path = bag.mcap_path
+    bag.close()
+    with open(path, 'rb') as f:
+        expected = sorted(
+            make_reader(f).get_summary().chunk_indexes,
+            key=lambda c: (c.message_start_time, c.chunk_start_offset),
+        )
+    gc.collect()
+    tracemalloc.start()
+    try:
+        reader = BagReader(tmp_path / 'bag')
+        gc.collect()
+        held = tracemalloc.get_traced_memory()[0]
+    finally:
+        tracemalloc.stop()
+    (file,) = reader._files
+    got = file.chunk_indexes
+    assert [
+        (c.message_start_time, c.message_end_time, c.chunk_start_offset, c.chunk_length)
+        for c in got
+    ] == [
+        (c.message_start_time, c.message_end_time, c.chunk_start_offset, c.chunk_length)
+        for c in expected
+    ]
+    assert [c.channels for c in got] == [frozenset(c.message_index_offsets) for c in expected]
+    assert len({id(c.channels) for c in got}) == len({c.channels for c in got}) <= 3  # shared
+    print(f'BagReader holds {held / len(got):.0f} bytes a chunk ({len(got)} chunks)')
+    assert held < 400 * len(got)
+    assert sum(len(t) for _, t, _ in reader.read_raw_runs(['/t3'])) == 3000
+    reader.close()
+    # a malformed record is refused, never read past: the bytes of a real one, cut or
+    # with its map's byte length changed
+    from mcap.data_stream import RecordBuilder
+
+    out = RecordBuilder()
+    expected[5].write(out)
+    record = out.end()[9:]
+    assert _records.parse_chunk_ref(record, {}).channels == got[5].channels
+    bad = [record[:cut] for cut in (10, 36, 40, len(record) - 1)]
+    bad.append(record[:32] + struct.pack('<I', 11) + record[36:])
+    bad.append(record[:32] + struct.pack('<I', 10**6) + record[36:])
+    for body in bad:
+        with pytest.raises(_records.RecordError, match='ChunkIndex record is malformed'):
+            _records.parse_chunk_ref(body, {})
