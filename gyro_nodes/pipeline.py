@@ -720,7 +720,9 @@ def _level(d, th, theory_error):
 def summary_status(name, d):
     """``(name, level, message, hardware_id, values)`` of a channel summary dict: the fields
     of its ``DiagnosticStatus`` (:class:`msgs_util.diagnostics.Status`)."""
-    values = {k: v for k, v in d.items() if k not in ('level', 'message')}
+    values = dict(d)                      # every key but these two, in order
+    values.pop('level', None)
+    values.pop('message', None)
     return name, d['level'], d['message'], d['instrument'], values
 
 
@@ -800,6 +802,7 @@ class EstimatorInput:
         self._make_gate()
         self.predicted = None             # channel -> predict() row, from roll/identified
         self.limits_on_predicted = False
+        self._rule_cache = None           # see _rules
 
     # -- configuration ------------------------------------------------------------------
     def _make_gate(self):
@@ -1000,16 +1003,20 @@ class EstimatorInput:
             return
         counts = self.counts
         counts['received'] += N
-        ok, codes = self.gate.check_block(t, Y)
-        if self._settle_until is not None and ok.all():
+        usual = self._settle_until is not None and self.gate.accept_usual(t, Y)
+        if not usual:
+            ok, codes = self.gate.check_block(t, Y)
+            usual = self._settle_until is not None and ok.all()
+        if usual:
             # the usual block (every sample good, after the first): what the general path
-            # below gives for it, in a few array operations (the replay calls this once per
+            # below gives for it, in a few operations (the replay calls this once per
             # input and publication; the stamps of good samples increase)
-            self._health.add_block(t, ok)
+            self._health.add_block(t)
             last = int(t[-1])
             self.last_good_ns = last if self.last_good_ns is None else max(last,
                                                                            self.last_good_ns)
-            k = int(np.searchsorted(t, self._settle_until, 'left'))
+            k = (0 if int(t[0]) >= self._settle_until
+                 else int(np.searchsorted(t, self._settle_until, 'left')))
             counts['settling'] += k
             counts['ok'] += N - k
             if k < N:
@@ -1053,12 +1060,13 @@ class EstimatorInput:
             self._accept(t[accepted], Y[accepted])
 
     def _accept(self, ta, Ya):
-        """Samples that enter the statistics (stamps ``ta``, values ``Ya``)."""
+        """Samples that enter the statistics (stamps ``ta``, values ``Ya``): passed by the
+        gate, so finite and in stamp order (``ChannelStatistics.add_checked``)."""
         if self.t_ref is None:
             self.t_ref = int(ta[0])
         t_s = (ta - self.t_ref) * 1e-9
         for j, ch in enumerate(self.channels):
-            self.stats[ch].update(t_s, Ya[:, j])
+            self.stats[ch].add_checked(t_s, Ya[:, j])
 
     @property
     def rejected(self):
@@ -1086,30 +1094,36 @@ class EstimatorInput:
         age = (_NAN if now is None or self.last_good_ns is None
                else max(0.0, (now - self.last_good_ns) * 1e-9))
         health = self.health
-        if self.channels is None and self.counts['received']:
+        counts = self.counts
+        # what every channel of the input shares, once per call
+        rejected = self.rejected
+        rejected_by = {f'rejected_{k}': counts[k] for k in REJECT_KEYS}
+        if self.channels is None and counts['received']:
             # nothing usable has arrived (e.g. channel names that cannot be topic tokens):
             # one status for the input, so that the refusal is visible
             d = dict.fromkeys(STAT_FIELDS, _NAN)
-            d.update({'samples': 0, 'rejected': self.rejected,
-                      **{f'rejected_{k}': self.counts[k] for k in REJECT_KEYS},
+            d.update({'samples': 0, 'rejected': rejected, **rejected_by,
                       'window_rejected_share': share, 'instrument': self.instrument_node,
                       'last_rejection': self.last_rejection, 'level': 2,
                       'message': f'no message usable: {self.last_rejection}'})
             out[self.label] = d
+        limits, rules = self._rules(limits)
         for ch in self.channels or ():
             name = f'{self.label}/{ch}'
             s = self.stats[ch].summary(now_s)
             th = self.theory.get(ch, {})
             w = s['window']
-            rule = next((r for p, r in limits if fnmatch.fnmatchcase(name, p)), {})
+            rule = rules.get(name)
+            if rule is None:
+                rule = rules[name] = next((r for p, r in limits
+                                           if fnmatch.fnmatchcase(name, p)), {})
             ci_v = s['ci95_variance'] or (None, None)
             ci_m = s['ci95_mean'] or (None, None)
             wci = w['ci95_variance'] or (None, None)
             t_std = th.get('std')
             d = {
-                'samples': s['samples'], 'rejected': self.rejected,
-                **{f'rejected_{k}': self.counts[k] for k in REJECT_KEYS},
-                'restarts': self.restarts, 'settling': self.counts['settling'],
+                'samples': s['samples'], 'rejected': rejected, **rejected_by,
+                'restarts': self.restarts, 'settling': counts['settling'],
                 'missed': self.gate.missed,
                 'mean': _num(s['mean']), 'variance': _num(s['variance']),
                 'std': _num(s['std']),
@@ -1142,7 +1156,7 @@ class EstimatorInput:
                 'stale_s': health['stale_s'],
                 'warn_rejected_share': health['warn_rejected_share'],
                 'error_rejected_share': health['error_rejected_share'],
-                'rejected_bad_roll_params': self.counts['bad_roll_params'],
+                'rejected_bad_roll_params': counts['bad_roll_params'],
                 'roll_error': self.roll_error or '',
                 'last_rejection': self.last_rejection,
                 'topic_token': self.tokens.get(ch, '') if self.tokens else '',
@@ -1153,6 +1167,16 @@ class EstimatorInput:
             d['level'], d['message'] = level, message
             out[name] = d
         return out
+
+    def _rules(self, limits):
+        """``(limits, rules)``: the ``limits`` (:func:`parse_limits`) as a list, and
+        ``{status name: rule}``, filled by :meth:`summaries` with each channel's first
+        match; kept while the limits are equal, so that the patterns are not matched again
+        at every publication."""
+        limits = list(limits)
+        if self._rule_cache is None or self._rule_cache[0] != limits:
+            self._rule_cache = (limits, {})
+        return self._rule_cache
 
 
 class EstimatorPipeline:

@@ -62,6 +62,7 @@ __all__ = ['REASONS', 'SampleGate', 'Moments', 'PairwiseMoments', 'moments_of',
 REASONS = ('ok', 'nonfinite', 'out_of_order', 'duplicate', 'gap')
 _OK, _NONFINITE, _OUT_OF_ORDER, _DUPLICATE, _GAP = range(5)
 _NO_STAMP = np.iinfo(np.int64).min
+_NONE_LOST = ()  # SampleGate._usual: no sample lost
 
 #: Largest number of samples summarized by one leaf before it joins the pairwise tree.
 _LEAF_MAX = 4096
@@ -241,30 +242,21 @@ class SampleGate:
         t = t.astype(np.int64, copy=False)
         N = t.size
         v = np.asarray(values, dtype=float)
-        if v.ndim == 1 and v.shape[0] == N:
-            finite = np.isfinite(v)
-        elif v.ndim == 2 and v.shape[0] == N:
-            finite = np.isfinite(v).all(axis=1)
-        else:
+        if not (v.ndim in (1, 2) and v.shape[0] == N):
             raise ValueError(f'values should be ({N},) or ({N}, k), got {v.shape}')
-        codes = np.full(N, _NONFINITE, dtype=np.int8)
         if N == 0:
+            codes = np.zeros(0, dtype=np.int8)
             out = (codes.astype(bool), codes)
             return out + (np.zeros(0, dtype=np.int64),) if return_lost else out
-        if self._last is not None and finite.all():
-            # the usual block (finite, each stamp after the one before, no gap): the
-            # decisions of the general path below, in a few array operations
-            step = np.diff(t, prepend=self._last)
-            if step.min() > 0 and step.max() <= self._max_gap_ns:
-                codes[:] = _OK
-                lost = np.zeros(N, dtype=np.int64)
-                if self._dt_ns:
-                    lost = np.maximum((step + self._dt_ns // 2) // self._dt_ns - 1, 0)
-                    self.missed += int(lost.sum())
-                self._last = int(t[-1])
-                self.counts['ok'] += N
-                ok = np.ones(N, dtype=bool)
-                return (ok, codes, lost) if return_lost else (ok, codes)
+        lost = self._usual(t, v)
+        if lost is not None:
+            ok = np.ones(N, dtype=bool)
+            codes = np.full(N, _OK, dtype=np.int8)
+            if not return_lost:
+                return ok, codes
+            return ok, codes, np.zeros(N, dtype=np.int64) if lost is _NONE_LOST else lost
+        finite = np.isfinite(v) if v.ndim == 1 else np.isfinite(v).all(axis=1)
+        codes = np.full(N, _NONFINITE, dtype=np.int8)
         start = _NO_STAMP if self._last is None else self._last
         stamps = np.where(finite, t, _NO_STAMP)
         run = np.maximum.accumulate(stamps)
@@ -289,6 +281,67 @@ class SampleGate:
         for code, count in enumerate(np.bincount(codes, minlength=len(REASONS))):
             self.counts[REASONS[code]] += int(count)
         return (ok, codes, lost) if return_lost else (ok, codes)
+
+    def accept_usual(self, t_ns, values):
+        """Decide on the usual block at once, or on nothing.
+
+        The usual block follows an accepted stamp, its values are all finite, and each stamp
+        is after the one before by at most ``max_gap_s``: every sample of it is ``'ok'``.
+        For such a block the decisions and counts are those of :meth:`check_block` (and of
+        :meth:`check` on each sample); for any other block nothing is decided or counted.
+
+        Parameters
+        ----------
+        t_ns : ndarray (N,) of int64
+            Stamps, N >= 1 (not checked: the caller's block, as :meth:`check_block` takes).
+        values : ndarray (N,) or (N, k) of float
+
+        Returns
+        -------
+        bool
+            Whether the block was the usual one (and was taken).
+        """
+        return self._usual(t_ns, values) is not None
+
+    def _usual(self, t, v):
+        """:meth:`accept_usual`: None when the block is not the usual one, else the lost
+        samples before each (``_NONE_LOST`` when none was lost), as the general path of
+        :meth:`check_block` would count them.
+
+        A handful of scalar operations and four array reductions instead of the general
+        path's twenty-odd array operations (the replay calls this for every block of
+        every input). A finite sum of all values implies that every value is finite (a NaN
+        or an infinity makes any sum NaN or infinite); a finite block whose sum overflows
+        goes to the general path, which decides it the same.
+        """
+        last = self._last
+        if last is None or not t.size:
+            return None
+        gap = self._max_gap_ns
+        first = int(t[0]) - last
+        if not 0 < first <= gap:
+            return None
+        hi = first
+        if t.size > 1:
+            step = t[1:] - t[:-1]
+            if int(step.min()) <= 0:
+                return None
+            hi = max(hi, int(step.max()))
+            if hi > gap:
+                return None
+        if not math.isfinite(np.add.reduce(v, axis=None)):
+            return None
+        lost = _NONE_LOST
+        dt = self._dt_ns
+        # a step hides lost samples when (step + dt // 2) // dt - 1 > 0, i.e. step + dt // 2
+        # >= 2 dt: only then the per-sample count of check() is needed
+        if dt and hi + dt // 2 >= 2 * dt:
+            step = np.concatenate(([first], t[1:] - t[:-1]))
+            lost = np.maximum((step + dt // 2) // dt - 1, 0)
+            self.missed += int(lost.sum())
+        self._last = int(t[-1])
+        self.counts['ok'] += t.size
+        return lost
 
 
 # --------------------------------------------------------------------------------------------
@@ -563,6 +616,8 @@ class ChannelStatistics:
         self._rb_q = [0.0] * nb
         self._rb_epoch = 0   # counts deposits into a bin before the current one
         self._window_cache = None  # see _window_summary
+        self._batch_epoch = 0   # counts changes of the completed batches (a doubling)
+        self._batch_cache = None   # see _batch_values
         self._cur_bin = -1
         self._cur_batch = -1
         # the open leaf: Welford sums of the shifted samples of one (bin, batch) cell
@@ -629,6 +684,36 @@ class ChannelStatistics:
             return self.update(float(t[0]), float(v[0]))
         self._update_block(t, v)
 
+    def add_checked(self, t_s, x):
+        """Add a block of samples already checked: what :meth:`update` does with them.
+
+        For the samples a :class:`SampleGate` passed (finite, in time order): their values
+        and the order inside the block are not checked again (the replay adds a block to
+        every channel at every publication, and the checks of :meth:`update` would cost more
+        than the statistics); the order against the samples before is.
+
+        Parameters
+        ----------
+        t_s : ndarray (N,) of float
+            Sample times, s, finite and non-decreasing.
+        x : ndarray (N,) of float
+            Values, finite.
+
+        Raises
+        ------
+        ValueError
+            The block starts before the last sample added: the statistics are left as they
+            were.
+        """
+        N = t_s.size
+        if N == 0:
+            return
+        if not t_s[0] >= self._last_t:
+            raise ValueError(f't_s should be finite and non-decreasing from {self._last_t}')
+        if N == 1:
+            return self.update(float(t_s[0]), float(x[0]))
+        self._update_block(t_s, x)
+
     def update_moments(self, t_s, n, mean, m2):
         """Add ``n`` pre-summarized samples, all at time ``t_s``: their mean and their sum of
         squared deviations ``m2`` (for aggregated data and the large-count tests)."""
@@ -689,6 +774,8 @@ class ChannelStatistics:
         self._extend_batches(ba)
         self._bn[ba], self._bm[ba], self._bq[ba] = _merge(self._bn[ba], self._bm[ba],
                                                           self._bq[ba], n, m, q)
+        if ba < self._cur_batch:
+            self._batch_epoch += 1  # a completed batch changed: the batch cache is void
         if bi < self._cur_bin:
             self._rb_epoch += 1  # a completed bin changed: the window cache is void
         k = bi % self.n_bins
@@ -715,6 +802,7 @@ class ChannelStatistics:
         self._bq = [c[2] for c in merged]
         self._L *= 2.0
         self._cur_batch //= 2
+        self._batch_epoch += 1
 
     def _update_block(self, t, x):
         self._flush()
@@ -762,6 +850,22 @@ class ChannelStatistics:
         return (n[keep], np.array(self._bm[:max(nb, 0)])[keep],
                 np.array(self._bq[:max(nb, 0)])[keep])
 
+    def _batch_values(self):
+        """The completed batches as :class:`_BatchSet` (kept while they do not change).
+
+        Completed batches (before ``_cur_batch``) change only when the batch length doubles
+        or a deposit reaches one (neither without counting it in ``_batch_epoch``), so
+        their arrays, ``m2 / n``, the weight and the mean's long-run variance are kept for
+        as long as ``_cur_batch`` and the epoch are the same: the whole ``batch_s`` between
+        two batches, where a summary otherwise rebuilt them at every publication. The
+        same floats as computed afresh (``_batch_long_run`` on the same arrays).
+        """
+        key = (self._cur_batch, self._batch_epoch)
+        cache = self._batch_cache
+        if cache is None or cache.key != key:
+            cache = self._batch_cache = _BatchSet(key, *self._batches())
+        return cache
+
     def summary(self, now_s=None):
         """Statistics of the run and of the window, as a JSON-ready dict.
 
@@ -803,17 +907,18 @@ class ChannelStatistics:
             var = M2 / (N - 1)
             out['variance'] = var
             out['std'] = math.sqrt(var)
-            bn, bm, bq = self._batches()
-            out['batches'] = B = bn.size
+            bs = self._batch_values()
+            out['batches'] = B = bs.n.size
             if B >= _MIN_BATCHES:
                 dof = B - 1
                 tq = _t975(dof)
-                se_m, _ = _batch_se(bn, bm, N)
+                se_m = math.sqrt(bs.mean_long_run() / N)
                 out.update(se_mean=se_m,
                            ci95_mean=[out['mean'] - tq * se_m, out['mean'] + tq * se_m])
                 if se_m > 0:
                     out['n_eff_mean'] = var / (se_m * se_m)
-                se_v, lag1 = _batch_se(bn, bq / bn + (bm - m_sh) ** 2, N)
+                S_v, lag1 = bs.variance_long_run(m_sh)
+                se_v = math.sqrt(S_v / N)
                 out['batch_lag1'] = lag1
                 out['batch_lag1_ok'] = lag1 is None or lag1 <= lag1_limit(B)
                 corr = self._bias_factor(self._L, B)
@@ -862,7 +967,6 @@ class ChannelStatistics:
                 if idx[b % nb] == b and rn[b % nb] > 0]
         for _, slot in rest:
             n, m, q = _merge(n, m, q, rn[slot], rm[slot], rq[slot])
-        sel = done + rest
         w = {'samples': n, 'mean': None, 'variance': None, 'std': None,
              'ci95_variance': None, 'ci95_variance_method': None,
              'window_s': self.window_s, 'bin_s': self.bin_s}
@@ -877,7 +981,7 @@ class ChannelStatistics:
         groups = cache[3] if c == cur else None  # kept when made of completed bins only
         if groups is None:
             groups = {}
-            for idx, slot in sel:
+            for idx, slot in done + rest:
                 g = idx // k
                 if g * k >= lo and (g + 1) * k - 1 < c:
                     groups.setdefault(g, []).append(slot)
@@ -890,17 +994,18 @@ class ChannelStatistics:
                     gn.append(a[0])
                     gm.append(a[1])
                     gq.append(a[2])
-                groups = (np.array(gn, dtype=float), np.array(gm), np.array(gq))
+                groups = _BatchSet(None, np.array(gn, dtype=float), np.array(gm),
+                                   np.array(gq))
             else:
                 groups = ()
             if c == cur:
                 cache[3] = groups
         if groups:
-            gn, gm, gq = groups
-            corr = self._bias_factor(k * self.bin_s, gn.size)
+            corr = self._bias_factor(k * self.bin_s, groups.n.size)
             if corr is not None:
-                se, _ = _batch_se(gn, gq / gn + (gm - m) ** 2, n)
-                w['ci95_variance'] = _variance_interval(var, corr * se, _t975(gn.size - 1))
+                se = math.sqrt(groups.variance_long_run(m)[0] / n)
+                w['ci95_variance'] = _variance_interval(var, corr * se,
+                                                        _t975(groups.n.size - 1))
                 w['ci95_variance_method'] = 'batches'
                 return w
         if rel_rate is not None:
@@ -960,6 +1065,7 @@ class CountWindow:
         self._good = [0] * self.n_bins
         self._bad = [0] * self.n_bins
         self.present_ns = None
+        self._done = None     # see counts
 
     def add(self, t_ns, good=0, bad=0):
         """Count ``good`` and ``bad`` samples arriving with stamp ``t_ns`` (None: now)."""
@@ -975,12 +1081,23 @@ class CountWindow:
         self._good[k] += good
         self._bad[k] += bad
 
-    def add_block(self, t_ns, good):
-        """Count a block: stamps ``t_ns`` (N,) int and the mask of the good ones."""
+    def add_block(self, t_ns, good=None):
+        """Count a block: stamps ``t_ns`` (N,) int and the mask of the good ones (None:
+        all good)."""
         t = np.asarray(t_ns, dtype=np.int64)
         if t.size == 0:
             return
         start = np.iinfo(np.int64).min if self.present_ns is None else self.present_ns
+        last = int(t[-1])
+        if (max(int(t[0]), start) // self.bin_ns == max(last, start) // self.bin_ns
+                and int(t.max()) == last):
+            # the usual block: every sample arrives in the bin of the last one (the presents
+            # run from max(t[0], start) up to max(t[-1], start)), as the runs below give it
+            n_good = t.size if good is None else int(np.count_nonzero(good))
+            self.add(max(last, start), n_good, t.size - n_good)
+            return
+        if good is None:
+            good = np.ones(t.size, dtype=bool)
         present = np.maximum(np.maximum.accumulate(t), start)
         bins = present // self.bin_ns
         g = np.asarray(good, dtype=bool)
@@ -992,16 +1109,33 @@ class CountWindow:
 
     def counts(self, now_ns=None):
         """``(good, rejected)`` in the window that ends at ``now_ns`` (default: the
-        latest stamp seen)."""
+        latest stamp seen).
+
+        Only the bin of the present receives counts (:meth:`add` counts at the present,
+        which never goes back), so the sums over the window's earlier bins are kept for as
+        long as the window and the present's bin are the same (``bin_ns`` of publications)
+        and the present's bin is added to them.
+        """
         now = self.present_ns if now_ns is None else max(int(now_ns), self.present_ns or 0)
         if now is None:
             return 0, 0
         c = now // self.bin_ns
         lo = c - self.n_bins + 1
-        good = bad = 0
-        for k in range(self.n_bins):
-            b = self._idx[k]
-            if b is not None and lo <= b <= c:
+        cur = None if self.present_ns is None else self.present_ns // self.bin_ns
+        key = (lo, c, cur)
+        if self._done is None or self._done[0] != key:
+            top = c if cur is None else min(c, cur - 1)   # the bins that no longer change
+            good = bad = 0
+            for k in range(self.n_bins):
+                b = self._idx[k]
+                if b is not None and lo <= b <= top:
+                    good += self._good[k]
+                    bad += self._bad[k]
+            self._done = (key, good, bad)
+        _, good, bad = self._done
+        if cur is not None and lo <= cur <= c:
+            k = cur % self.n_bins
+            if self._idx[k] == cur:
                 good += self._good[k]
                 bad += self._bad[k]
         return good, bad
@@ -1018,19 +1152,44 @@ def _variance_interval(var, se, tq):
     return [var / (1.0 + tr), var / (1.0 - tr)]
 
 
-def _batch_se(n_b, v_b, N):
-    """Standard error of the ``n_b``-weighted mean of batch values ``v_b`` over ``N`` samples,
-    and the lag-1 autocorrelation of the batch values (Notes of :class:`ChannelStatistics`).
-    """
+def _batch_long_run(n_b, v_b, W):
+    """The long-run variance per sample ``S`` of the ``n_b``-weighted mean of batch values
+    ``v_b`` (its standard error over ``N`` samples is ``sqrt(S / N)``) and the lag-1
+    autocorrelation of the batch values (Notes of :class:`ChannelStatistics`);
+    ``W = sum(n_b)``."""
     B = n_b.size
-    W = n_b.sum()
     vbar = float(n_b @ v_b) / W
     r = n_b * (v_b - vbar)
-    S = float(r @ r) / W * B / (B - 1)            # long-run variance per sample
-    se = math.sqrt(S / N)
-    den = float(r @ r)
-    lag1 = float(r[1:] @ r[:-1]) / den if den > 0 else None
-    return se, lag1
+    rr = float(r @ r)
+    lag1 = float(r[1:] @ r[:-1]) / rr if rr > 0 else None
+    return rr / W * B / (B - 1), lag1
+
+
+class _BatchSet:
+    """Completed batches as arrays ``n`` (float), ``m`` (shifted means), ``q`` (``M2``), with
+    what does not depend on the run mean kept: ``q / n``, the weight, the mean's ``S``."""
+
+    __slots__ = ('key', 'n', 'm', 'q', 'qn', 'W', '_S_mean')
+
+    def __init__(self, key, n, m, q):
+        self.key, self.n, self.m, self.q = key, n, m, q
+        self.qn = q / n
+        self.W = float(n.sum())
+        self._S_mean = None
+
+    def __bool__(self):
+        return True
+
+    def mean_long_run(self):
+        """``S`` of the batch means (the mean's standard error is ``sqrt(S / N)``)."""
+        if self._S_mean is None:
+            self._S_mean = _batch_long_run(self.n, self.m, self.W)[0]
+        return self._S_mean
+
+    def variance_long_run(self, mean):
+        """``(S, lag1)`` of the batch values of the variance about the run mean ``mean``
+        (shifted), ``v_b = M2_b / n_b + (m_b - mean)^2``."""
+        return _batch_long_run(self.n, self.qn + (self.m - mean) ** 2, self.W)
 
 
 def correlation_times(roll, instrument, channel):
