@@ -1011,7 +1011,7 @@ class EstimatorInput:
             # the usual block (every sample good, after the first): what the general path
             # below gives for it, in a few operations (the replay calls this once per
             # input and publication; the stamps of good samples increase)
-            self._health.add_block(t)
+            self._health.add_block(t, increasing=True)
             last = int(t[-1])
             self.last_good_ns = last if self.last_good_ns is None else max(last,
                                                                            self.last_good_ns)

@@ -20,6 +20,7 @@ from gyro_nodes.pipeline import (
     EstimatorPipeline,
     InstrumentPipeline,
     RollInfo,
+    parse_limits,
     parse_roll_info,
     roll_info_json,
 )
@@ -236,6 +237,26 @@ def test_estimator_pipeline_summaries_and_statuses():
         EstimatorPipeline(limits=['nonsense'])
     with pytest.raises(ValueError, match=r'one column per channel'):
         inp.process_block(t[:3], y[:3, :1])
+
+
+def test_limits_rules_follow_the_limits_of_each_call():
+    """The first matching rule of each channel is kept between publications, only while
+    the limits given are the same: other limits (or none) apply at once."""
+    info, t, y = _outputs(4000)
+    inp = EstimatorInput('g', '/g')
+    inp.set_model('gyrostabilizer', {})
+    inp.set_roll(info)
+    inp.process_block(t, y)
+    warn = parse_limits(['g/alpha: warn_std=1.0e-9'])
+    error = parse_limits(['g/beta: warn_std=1.0e-9', 'g/*: error_std=1.0e-9'])
+    for _ in range(2):
+        s = inp.summaries(warn)
+        assert (s['g/alpha']['level'], s['g/alpha']['warn_std']) == (1, 1e-9)
+        assert s['g/beta']['level'] == 0 and math.isnan(s['g/beta']['warn_std'])
+        s = inp.summaries(iter(error))          # any iterable, read once
+        assert (s['g/alpha']['level'], s['g/alpha']['error_std']) == (2, 1e-9)
+        assert (s['g/beta']['level'], s['g/beta']['warn_std']) == (1, 1e-9)
+        assert all(d['level'] == 0 for d in inp.summaries([]).values())
 
 
 def test_roll_params_round_trip():

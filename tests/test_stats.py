@@ -16,6 +16,7 @@ from gyro_nodes.core import (
 from gyro_nodes.core.stats import (
     REASONS,
     ChannelStatistics,
+    CountWindow,
     Moments,
     PairwiseMoments,
     SampleGate,
@@ -571,3 +572,136 @@ def test_window_cache_gives_the_summary_computed_afresh(batch_s):
         for now in (None, t0 + 0.2, t0 + 3.0, t0, max(ahead, t0)):
             fresh._window_cache = None
             assert kept.summary(now) == fresh.summary(now), (step, now)
+
+
+def _mostly_clean_stream(rng, n):
+    """Stamps at 100 Hz, most blocks of them clean: samples lost now and then (steps of
+    1.5, 2 and 3 dt and of the 0.5 s gap limit; 1.5 dt - 1 ns loses none), rare gaps (1 s,
+    and the limit + 1 ns), duplicates, stamps going back, NaN and infinities, and finite
+    values so large that a block's sum overflows."""
+    dt = S // 100
+    step = np.full(n, dt)
+    kind = rng.random(n)
+    step[kind < 0.004] = 2 * dt
+    step[(kind >= 0.004) & (kind < 0.006)] = 3 * dt
+    step[(kind >= 0.006) & (kind < 0.0063)] = dt + dt // 2      # 1.5 dt: one lost
+    step[(kind >= 0.0063) & (kind < 0.0066)] = dt + dt // 2 - 1  # just below: none
+    step[(kind >= 0.0066) & (kind < 0.0071)] = S                # gap
+    step[(kind >= 0.0071) & (kind < 0.0073)] = S // 2           # the gap limit: 49 lost
+    step[(kind >= 0.0073) & (kind < 0.0075)] = S // 2 + 1       # 1 ns more: a gap
+    step[(kind >= 0.0075) & (kind < 0.008)] = 0                 # duplicate
+    step[(kind >= 0.008) & (kind < 0.0085)] = -dt // 2          # back in time
+    t = np.cumsum(step).astype(np.int64) + 10 * S
+    v = rng.standard_normal((n, 2))
+    v[rng.random(n) < 0.0005, 0] = np.nan
+    v[rng.random(n) < 0.0002, 1] = -np.inf
+    huge = np.flatnonzero(rng.random(n) < 0.0005)
+    v[huge] = 1.5e308                                           # finite; sums overflow
+    return t, v
+
+
+def test_gate_usual_blocks_decide_as_one_by_one():
+    """``accept_usual`` (the replay's short path) takes a clean block with the decisions and
+    counts of :meth:`SampleGate.check` on each sample, lost samples included, and leaves any
+    other block untouched for ``check_block``; ``check_block``'s lost samples are those
+    ``check`` counts."""
+    rng = np.random.default_rng(23)
+    t, v = _mostly_clean_stream(rng, 60_000)
+    one = SampleGate(0.5, expected_dt_s=0.01)
+    seq, lost_seq = [], []
+    for ti, vi in zip(t, v, strict=True):
+        before = one.missed
+        seq.append(REASONS.index(one.check(ti, vi)))
+        lost_seq.append(one.missed - before)
+    seq, lost_seq = np.array(seq), np.array(lost_seq)
+    assert set(seq.tolist()) == set(range(len(REASONS)))
+    usual, other = SampleGate(0.5, expected_dt_s=0.01), SampleGate(0.5, expected_dt_s=0.01)
+    taken = {'clean': 0, 'lost': 0, 'refused_clean': 0, 'refused': 0}
+    odd = np.flatnonzero(np.diff(t, prepend=t[0] - S // 100) != S // 100)  # odd steps
+    i = 0
+    while i < t.size:
+        k = int(rng.integers(1, 300))
+        if rng.random() < 0.3:          # the next block starts at an odd step
+            nxt = odd[np.searchsorted(odd, i + 1):][:1]
+            k = int(nxt[0]) - i if nxt.size else k
+        tb, vb, sb = t[i:i + k], v[i:i + k], seq[i:i + k]
+        state = (dict(usual.counts), usual.missed, usual.last_t_ns)
+        if usual.accept_usual(tb, vb):
+            assert (sb == 0).all(), i
+            taken['lost' if lost_seq[i:i + k].any() else 'clean'] += 1
+        else:
+            assert (dict(usual.counts), usual.missed, usual.last_t_ns) == state
+            taken['refused_clean' if (sb == 0).all() else 'refused'] += 1
+            np.testing.assert_array_equal(usual.check_block(tb, vb)[1], sb)
+        ok, codes, lost = other.check_block(tb, vb, return_lost=True)
+        np.testing.assert_array_equal(codes, sb)
+        np.testing.assert_array_equal(lost, lost_seq[i:i + k])
+        i += k
+    assert min(taken.values()) > 0, taken       # every kind of block happened
+    for g in (usual, other):
+        assert g.counts == one.counts and g.missed == one.missed
+        assert g.last_t_ns == one.last_t_ns
+
+
+@pytest.mark.parametrize('batch_s, max_batches', [(None, None), (0.5, 20), (7.0, None)])
+def test_batch_cache_and_add_checked_give_the_floats_computed_afresh(batch_s, max_batches):
+    """The completed batches kept between summaries (``_batch_cache``) change no float,
+    through batch doublings and gaps, summaries after every block or only at the first
+    block after a doubling (the current batch may then be the same as at the summary
+    before, the batches not); and ``add_checked`` (the gate's samples) gives the floats of
+    ``update``, and refuses a block that starts before the last sample."""
+    rng = np.random.default_rng(5)
+    kw = {'batch_s': batch_s, 'max_batches': max_batches, 'tau_bias_s': 0.1}
+    kept, fresh = ChannelStatistics(60.0, **kw), ChannelStatistics(60.0, **kw)
+    t0, L, every, compared = 0.0, kept.batch_s, True, 0
+    for step in range(400):
+        n = int(rng.integers(1, 400))
+        t = t0 + np.cumsum(rng.uniform(0.001, 0.01, n))
+        if step % 41 == 7:
+            t += 20.0  # a gap: batches and bins left empty
+        x = 2.0 + 1e-3 * rng.standard_normal(n)
+        t0 = float(t[-1])
+        kept.add_checked(t, x)
+        fresh.update(t, x)
+        doubled = kept.batch_s != L
+        L = kept.batch_s
+        every ^= doubled
+        if not (every or doubled):
+            continue
+        for now in (None, t0, t0 + 4.0):
+            fresh._batch_cache = fresh._window_cache = None
+            assert kept.summary(now) == fresh.summary(now), (step, now)
+            compared += 1
+    assert kept.summary()['batches'] >= 10 and compared > 100
+    if batch_s is None or max_batches:
+        assert kept.batch_s >= 8 * (batch_s or 1.0)   # the batch length doubled 3 times
+    before = kept.summary()
+    with pytest.raises(ValueError, match='non-decreasing'):
+        kept.add_checked(np.array([t0 - 1.0, t0 + 1.0]), np.zeros(2))
+    assert kept.summary() == before
+
+
+def test_count_window_kept_sums_equal_the_sums_afresh():
+    """``CountWindow.counts`` keeps the sums of the bins before the present's: the same
+    counts as summed afresh, whatever the stamps (late, repeated, ahead) and the present
+    asked for; a block counts as its samples one by one."""
+    rng = np.random.default_rng(9)
+    kept, fresh, single = CountWindow(60.0, 12), CountWindow(60.0, 12), CountWindow(60.0, 12)
+    t = 0
+    for step in range(2000):
+        n = int(rng.integers(1, 50))
+        stamps = t + np.cumsum(rng.integers(0, S // 10, n))
+        if step % 5 == 0:
+            stamps[rng.integers(0, n)] -= 3 * S             # one late stamp
+        if step % 97 == 3:
+            stamps += 40 * S                                 # a gap of most of the window
+        good = rng.random(n) < 0.9
+        increasing = bool((np.diff(stamps) > 0).all())
+        kept.add_block(stamps, good, increasing=increasing)
+        fresh.add_block(stamps, good)
+        for ti, gi in zip(stamps.tolist(), good.tolist(), strict=True):
+            single.add(ti, int(gi), int(not gi))
+        t = int(stamps.max())
+        for now in (None, t, t + int(rng.integers(0, 90 * S))):
+            fresh._done = None
+            assert kept.counts(now) == fresh.counts(now) == single.counts(now), (step, now)

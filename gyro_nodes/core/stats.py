@@ -26,13 +26,18 @@ in a binary-counter (pairwise) tree for the whole-run total, so that rounding er
 with the logarithm of the number of samples rather than with the number itself.
 
 Speed. The offline replay hands a block of about a thousand samples to each input at every
-publication (3600 blocks per input for an hour at 1 Hz), so the per-block cost is numpy's
-per-call overhead, not arithmetic. :meth:`SampleGate.check_block` and
-:meth:`ChannelStatistics.update` therefore test first for the usual block (every sample
-finite, each stamp after the one before and within the gap limit; all samples in one
-window bin and one batch) and then decide it in a few array operations, with the same
-decisions as the general path (which handles every other block) and the same two-pass
-moments; ``benchmarks/bench_replay.py`` measures the effect.
+publication (3600 blocks per input for an hour at 1 Hz) and asks for every summary there,
+so the cost is numpy's and Python's per-call overhead, not arithmetic. Hence:
+:meth:`SampleGate.accept_usual` (which :meth:`SampleGate.check_block` tries first) decides
+the usual block (every sample finite, each stamp after the one before and within the gap
+limit) in a few array operations; :meth:`ChannelStatistics.add_checked` takes the gate's
+samples without checking them again, and a block in one window bin and one batch in one
+two-pass; what does not change between publications is kept: the completed batches'
+arrays (:meth:`ChannelStatistics._batch_values`), the window's completed bins
+(:meth:`ChannelStatistics._window_summary`), the counts of a :class:`CountWindow`'s
+completed bins. Every short path gives the decisions and the floats of the general one
+(``tests/test_stats.py`` compares them, and the bytes of a replay's messages did not
+change); ``benchmarks/bench_replay.py`` measures the effect.
 
 References
 ----------
@@ -308,11 +313,8 @@ class SampleGate:
         samples before each (``_NONE_LOST`` when none was lost), as the general path of
         :meth:`check_block` would count them.
 
-        A handful of scalar operations and four array reductions instead of the general
-        path's twenty-odd array operations (the replay calls this for every block of
-        every input). A finite sum of all values implies that every value is finite (a NaN
-        or an infinity makes any sum NaN or infinite); a finite block whose sum overflows
-        goes to the general path, which decides it the same.
+        A handful of scalar operations and five array operations instead of the general
+        path's twenty-odd (the replay calls this for every block of every input).
         """
         last = self._last
         if last is None or not t.size:
@@ -329,7 +331,7 @@ class SampleGate:
             hi = max(hi, int(step.max()))
             if hi > gap:
                 return None
-        if not math.isfinite(np.add.reduce(v, axis=None)):
+        if not np.isfinite(v).all():
             return None
         lost = _NONE_LOST
         dt = self._dt_ns
@@ -1081,16 +1083,16 @@ class CountWindow:
         self._good[k] += good
         self._bad[k] += bad
 
-    def add_block(self, t_ns, good=None):
+    def add_block(self, t_ns, good=None, increasing=False):
         """Count a block: stamps ``t_ns`` (N,) int and the mask of the good ones (None:
-        all good)."""
+        all good); ``increasing``: the caller knows that the stamps increase."""
         t = np.asarray(t_ns, dtype=np.int64)
         if t.size == 0:
             return
         start = np.iinfo(np.int64).min if self.present_ns is None else self.present_ns
         last = int(t[-1])
         if (max(int(t[0]), start) // self.bin_ns == max(last, start) // self.bin_ns
-                and int(t.max()) == last):
+                and (increasing or int(t.max()) == last)):
             # the usual block: every sample arrives in the bin of the last one (the presents
             # run from max(t[0], start) up to max(t[-1], start)), as the runs below give it
             n_good = t.size if good is None else int(np.count_nonzero(good))
