@@ -1168,19 +1168,17 @@ def _batch_long_run(n_b, v_b, W):
 
 
 class _BatchSet:
-    """Completed batches as arrays ``n`` (float), ``m`` (shifted means), ``q`` (``M2``), with
-    what does not depend on the run mean kept: ``q / n``, the weight, the mean's ``S``."""
+    """Batches given as arrays ``n`` (float), ``m`` (shifted means), ``q`` (``M2``), with what
+    does not depend on the run mean kept: ``qn = q / n``, the weight ``W``, the mean's ``S``.
+    """
 
-    __slots__ = ('key', 'n', 'm', 'q', 'qn', 'W', '_S_mean')
+    __slots__ = ('key', 'n', 'm', 'qn', 'W', '_S_mean')
 
     def __init__(self, key, n, m, q):
-        self.key, self.n, self.m, self.q = key, n, m, q
+        self.key, self.n, self.m = key, n, m
         self.qn = q / n
         self.W = float(n.sum())
         self._S_mean = None
-
-    def __bool__(self):
-        return True
 
     def mean_long_run(self):
         """``S`` of the batch means (the mean's standard error is ``sqrt(S / N)``)."""
