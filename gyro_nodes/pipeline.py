@@ -233,6 +233,7 @@ class InstrumentPipeline:
         self._first = None         # (t_ns, angle, rate, tag) waiting for a second stamp
         self._sim = None
         self._sim_key = None
+        self._built = {}           # (base, dt) -> the simulator built for this run's law
         self._gate = None
         self._max_gap_s = None
         self.configure(instrument, max_gap_s)
@@ -268,6 +269,7 @@ class InstrumentPipeline:
         self._max_gap_s = max_gap_s
         self._sim = None
         self._sim_key = None
+        self._built = {}
         if self.dt_s is not None:
             self._make_gate()
 
@@ -278,12 +280,14 @@ class InstrumentPipeline:
         self._set_dt(float(dt_s))
         self._sim = None            # a new stream: restart from its first sample
         self._sim_key = None
+        self._built = {}
         if self._gate is not None:
             self._gate.reset()
 
     def _set_dt(self, dt):
         if self.dt_s != dt:
             self.dt_s = dt
+            self._built = {}
             self._make_gate()
 
     def _make_gate(self):
@@ -304,17 +308,30 @@ class InstrumentPipeline:
         return self._gate
 
     def _simulator(self, base):
-        """The core simulator for ``base`` (built on the first sample of a run)."""
+        """The core simulator for ``base``, started on the first sample of a run.
+
+        A run that starts again after a gap or lost samples, with the same instrument, roll
+        law, base and step, takes the simulator built before, reset (its state and sample
+        history forgotten: what a new one would be), instead of building it again: a build
+        discretizes the instrument and, for the compass, computes its stationary theory
+        (0.1-0.3 s), which a record with frequent gaps paid at each one.
+        """
         key = (base, self.dt_s)
         if self._sim is not None and self._sim_key == key:
             return self._sim
-        roll = self.roll if self.roll is not None and _base_of(self.roll) == base else None
-        try:
-            self._sim = SampledSimulation(self.instrument, self.dt_s, base=base, roll=roll)
-        except (ParameterError, InfiniteVarianceError) as e:
-            self._sim = None
-            self.unsupported_reason = str(e)
-            return None
+        sim = self._built.get(key)
+        if sim is not None:
+            sim.reset()
+            self._sim = sim
+        else:
+            roll = self.roll if self.roll is not None and _base_of(self.roll) == base else None
+            try:
+                self._sim = SampledSimulation(self.instrument, self.dt_s, base=base, roll=roll)
+            except (ParameterError, InfiniteVarianceError) as e:
+                self._sim = None
+                self.unsupported_reason = str(e)
+                return None
+            self._built[key] = self._sim
         if self._sim_key is not None:
             self.counts['restarts'] += 1
         self._sim_key = key

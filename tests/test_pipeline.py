@@ -109,22 +109,42 @@ def test_instrument_blocks_equal_samples_bitwise(model, form, with_roll):
     np.testing.assert_array_equal(y1, y2)                 # bitwise
 
 
-def test_instrument_equals_the_core_simulation_on_each_run():
+@pytest.mark.parametrize('model', ['gyrostabilizer', 'gyrocompass'])
+def test_instrument_equals_the_core_simulation_on_each_run(model, monkeypatch):
+    # each run after a gap starts as a new core simulator would, bit for bit, though the
+    # pipeline builds its simulator once and resets it (counted: one build for three runs)
+    from gyro_nodes import pipeline
+
     dt = 0.05
     roll, t, a, r = _roll_samples('angle', 600, dt, seed=5)
     t = t.copy()
     t[300:] += 5_000_000_000                               # a gap: sample 300 is skipped
-    inst = make_instrument('gyrostabilizer')
+    t[451:] += 5_000_000_000                               # and 451
+    inst = make_instrument(model)
+    built = []
+
+    class Counted(SampledSimulation):
+        def __init__(self, *args, **kwargs):
+            built.append(1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, 'SampledSimulation', Counted)
     pipe = InstrumentPipeline(inst, 1.0)
     pipe.set_roll(roll, dt)
-    idx, y = pipe.process_block(t, r, a)
+    idx, y = pipe.process_block(t[:400], r[:400], a[:400])
+    idx2, y2 = pipe.process_block(t[400:], r[400:], a[400:])
     expected = []
-    for run in (range(0, 300), range(301, 600)):
+    runs = (range(0, 300), range(301, 451), range(452, 600))
+    for run in runs:
         sim = SampledSimulation(inst, dt, base='angle', roll=roll)
         expected.append(sim.process(a[list(run)], r[list(run)]))
-    np.testing.assert_array_equal(idx, np.r_[0:300, 301:600])
-    np.testing.assert_allclose(y, np.vstack(expected), rtol=0, atol=1e-12)
-    assert pipe.counts['restarts'] == 1 and pipe.counts['gap'] == 1
+    np.testing.assert_array_equal(np.r_[idx, idx2 + 400], np.concatenate([list(x) for x in runs]))
+    np.testing.assert_array_equal(np.vstack([y, y2]), np.vstack(expected))  # bitwise
+    assert pipe.counts['restarts'] == 2 and pipe.counts['gap'] == 2
+    assert len(built) == 1
+    pipe.set_roll(roll, dt)  # a new stream: built again (its law may differ)
+    pipe.process_block(t[:10], r[:10], a[:10])
+    assert len(built) == 2
 
 
 def test_mixed_rate_only_samples_switch_the_base():
