@@ -6,12 +6,12 @@ object too, so the nodes subscribe with ``raw=True`` and publish bytes, and the 
 bag writer handle millions of messages as rows of numpy arrays. Every one of them takes its
 bytes from here: the nodes (:class:`ImuCodec`, :class:`JointStateCodec`, :func:`decode_imu`,
 :func:`decode_joint_state`), the replay and the bag writer (the ``encode_batch`` methods,
-:func:`decode_imu_batch`), and :mod:`msgs_util.diagnostics` (the string writer;
-:func:`cdr_key_values` keeps the bytes of the keys, which a status repeats at every
-publication). One layout per type serves the single message and the batch, so that the two
-cannot differ; :func:`decode_imu_batch` also takes the messages as rows of a uint8 array
-(``BagReader.read_raw_runs(rows=True)``), the replay's read path without a Python object
-per message.
+:func:`decode_imu_batch`), and :mod:`msgs_util.diagnostics` (the string writer; the
+``DiagnosticArray`` of ``/diagnostics``, hundreds of strings a message, is written in C by
+``msgs_util/_cdr.c``, in this layout). One layout per type serves the single message and the
+batch, so that the two cannot differ; :func:`decode_imu_batch` also takes the messages as
+rows of a uint8 array (``BagReader.read_raw_runs(rows=True)``), the replay's read path
+without a Python object per message.
 
 The format is plain little-endian CDR (XCDR1, encapsulation ``00 01 00 00``): every primitive
 aligned to its size (at most 8) counted from the end of the 4-byte encapsulation header; a
@@ -43,7 +43,6 @@ __all__ = [
     'ImuBatch',
     'ImuCodec',
     'JointStateCodec',
-    'cdr_key_values',
     'cdr_strings',
     'decode_imu',
     'decode_imu_batch',
@@ -96,43 +95,6 @@ def cdr_strings(parts, offset, texts):
         raw = text.encode('utf-8')
         pad = -offset & 3
         parts.append(_PADS[pad] + _U32.pack(len(raw) + 1) + raw + b'\x00')
-        offset += pad + 5 + len(raw)
-    return offset
-
-
-_KEY_PADDED = {}  # key str -> its CDR string after each of the 4 alignment pads: (bytes, len)
-
-
-def cdr_key_values(parts, offset, pairs):
-    """Append the CDR of ``(key, value)`` string pairs (``diagnostic_msgs/KeyValue``) to
-    ``parts``: :func:`cdr_strings` of ``key, value, key, value...``, the same bytes.
-
-    A status repeats its keys at every publication (the estimator's 450 per message at
-    1 Hz), so each key's CDR string is kept once with each of the four alignment pads that
-    can precede it (a cache cleared past 4096 keys, so that it stays bounded).
-
-    Returns
-    -------
-    int
-        The offset after the last string.
-    """
-    append = parts.append
-    pack = _U32.pack
-    known = _KEY_PADDED
-    if len(known) > 4096:
-        known.clear()
-    for key, text in pairs:
-        entry = known.get(key)
-        if entry is None:
-            raw = key.encode('utf-8')
-            cdr = pack(len(raw) + 1) + raw + b'\x00'
-            entry = known[key] = tuple((_PADS[p] + cdr, p + len(cdr)) for p in range(4))
-        data, n = entry[-offset & 3]
-        append(data)
-        offset += n
-        raw = text.encode('utf-8')
-        pad = -offset & 3
-        append(_PADS[pad] + pack(len(raw) + 1) + raw + b'\x00')
         offset += pad + 5 + len(raw)
     return offset
 

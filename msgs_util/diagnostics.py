@@ -5,15 +5,19 @@ same plain records, so that the two are the same messages. A status is a
 :class:`Status` (name, level, message, hardware id, ``{key: value}``); values are turned
 into the ``KeyValue`` strings by :func:`value_text`. This module knows nothing about the
 nodes; it imports the message packages only when a message is built. The serializers build
-the bytes directly with the string writer of :mod:`msgs_util.cdr` (the one CDR layer), so
-that the nodes and the replay publish and store the wire bytes without rclpy messages.
+the bytes directly, so that the nodes and the replay publish and store the wire bytes
+without rclpy messages: ``Float64MultiArray`` with the string writer of
+:mod:`msgs_util.cdr` (the one CDR layer), ``DiagnosticArray`` -- 456 key/value strings
+a second from the estimator -- in one compiled pass, ``msgs_util/_cdr.c`` (whose notes say
+why it is compiled), with the same layout and :func:`value_text`'s texts.
 """
 
 import math
 import struct
 from typing import NamedTuple
 
-from .cdr import ENCAPSULATION, cdr_key_values, cdr_strings
+from . import _cdr
+from .cdr import ENCAPSULATION, cdr_strings
 
 __all__ = [
     'LEVELS',
@@ -100,45 +104,43 @@ _U32 = struct.Struct('<I')
 _PADS = (b'', b'\x00', b'\x00\x00', b'\x00\x00\x00')
 
 
+_STAMP = struct.Struct('<iI')
+
+
 def serialize_diagnostic_array(stamp_ns, statuses, frame_id=''):
     """The CDR bytes of :func:`diagnostic_array` ``(stamp_ns, statuses)``, built directly.
 
     What a publisher that takes serialized messages publishes (``Publisher.publish(bytes)``)
     and what a bag stores; decoded by rclpy and ``rosbags`` as the message itself.
+
+    Parameters
+    ----------
+    stamp_ns : int
+        Header stamp, nanoseconds (seconds within int32).
+    statuses : iterable of Status
+        Or any objects with the attributes of a :class:`Status`; ``values`` any mapping.
+    frame_id : str, optional
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    TypeError, ValueError
+        A level that is not an integer of :data:`LEVELS` (0 to 3).
+    UnicodeEncodeError
+        A text that is not UTF-8 (a lone surrogate), as ``str.encode('utf-8')``.
+    struct.error
+        A stamp outside the int32 seconds of ``builtin_interfaces/Time``.
+
+    Notes
+    -----
+    Keys are ``str(key)``, values :func:`value_text` (exact floats, ints and strs formatted
+    in C the same way). The whole message is written by ``msgs_util._cdr``.
     """
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    parts = [ENCAPSULATION, struct.pack('<iI', sec, nsec)]
-    offset = cdr_strings(parts, 8, (frame_id,))
-    statuses = list(statuses)
-    pad = -offset & 3
-    parts.append(_PADS[pad] + _U32.pack(len(statuses)))
-    offset += pad + 4
-    for s in statuses:
-        parts.append(bytes([int(s.level) & 0xFF]))
-        offset = cdr_strings(parts, offset + 1, (s.name, s.message, s.hardware_id))
-        pad = -offset & 3
-        parts.append(_PADS[pad] + _U32.pack(len(s.values)))
-        offset += pad + 4
-        offset = _cdr_values(parts, offset, s.values)
-    return b''.join(parts)
-
-
-def _cdr_values(parts, offset, values):
-    """Append the CDR of the ``KeyValue`` s of ``values`` (``{key: value}``) to ``parts``
-    (:func:`msgs_util.cdr.cdr_key_values` of ``(str(key), value_text(value))``; a built-in
-    float is formatted inline, ``f'{value:.9g}'``, which is :func:`value_text`'s text for it,
-    ``'nan'`` for every NaN included). Returns the offset after the last string."""
-    return cdr_key_values(
-        parts,
-        offset,
-        (
-            (
-                key if type(key) is str else str(key),
-                f'{value:.9g}' if type(value) is float else value_text(value),
-            )
-            for key, value in values.items()
-        ),
-    )
+    return _cdr.diagnostic_array(_STAMP.pack(sec, nsec), frame_id, statuses, value_text)
 
 
 def serialize_float64_multi_array(data, labels):

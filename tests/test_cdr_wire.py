@@ -13,6 +13,8 @@ a JointState come from: its buffer is as long as rmw's size estimate
 is the alignment that the estimate counts for the empty ``velocity`` and ``effort``.
 """
 
+import random
+
 import numpy as np
 import pytest
 
@@ -187,6 +189,10 @@ def _statuses(k):
 
 @pytest.mark.slow
 def test_diagnostics_bytes_are_the_wire(ros_context, ros_executor, spin_until, unique_topic):
+    """Regular statuses, then seeded random ones (random unicode, floats of every kind,
+    ints beyond int64, bools, None: ``diagnostics_cases.random_statuses``)."""
+    from diagnostics_cases import random_statuses
+
     msgs, cases = [], []
     for i, frame in enumerate(FRAMES):
         for k in (0, 1, 3):
@@ -194,6 +200,13 @@ def test_diagnostics_bytes_are_the_wire(ros_context, ros_executor, spin_until, u
             arr.header.frame_id = frame
             msgs.append(arr)
             cases.append((T_NS + i, _statuses(k), frame))
+    rng = random.Random(7)
+    for i in range(60):
+        statuses, frame = random_statuses(rng)
+        arr = diagnostic_array(T_NS - i, statuses)
+        arr.header.frame_id = frame
+        msgs.append(arr)
+        cases.append((T_NS - i, statuses, frame))
     wire = _wire(ros_context, ros_executor, spin_until, f'{unique_topic}/diag', msgs)
     _check_rclpy_tail(msgs, wire)
     for w, (t, statuses, frame) in zip(wire, cases):
