@@ -12,6 +12,11 @@
    (``decode_imu_batch``, ``imu_batch_to_roll``), instruments, statistics (the estimator's
    inputs, summaries and statuses), encode (JointState, ``/diagnostics``, statistics
    messages), compression (zstd) and the rest of the writing.
+   ``/diagnostics`` alone: the estimator's last ``DiagnosticArray`` of that run (8
+   statuses, 456 KeyValues) serialized by the compiled encoder (``msgs_util/_cdr.c``) and by
+   the Python encoder it replaced (the tests' reference,
+   ``tests/diagnostics_cases.reference_serialize_diagnostic_array``), CPU time per
+   message and their ratio.
 2. **baseline**: the same messages decoded one at a time with
    ``rclpy.serialization.deserialize_message`` plus ``msgs_util.imu_to_roll``, on a subset
    (``--baseline-n``, default 200000), extrapolated to the hour, in CPU time; the replay's
@@ -79,11 +84,12 @@ class _Timers:
     def __init__(self):
         self.seconds = {}
         self.cpu = {}
+        self.last_call = {}  # function name -> (args, kwargs) of its last call
         self._saved = []
 
     def wrap(self, owner, name, step):
         original = getattr(owner, name)
-        seconds, cpu = self.seconds, self.cpu
+        seconds, cpu, last_call = self.seconds, self.cpu, self.last_call
         seconds.setdefault(step, 0.0)
         cpu.setdefault(step, 0.0)
         stack = []  # nested calls of the same step count once
@@ -92,6 +98,7 @@ class _Timers:
             if stack:
                 return original(*args, **kwargs)
             stack.append(1)
+            last_call[name] = (args, kwargs)
             t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return original(*args, **kwargs)
@@ -217,7 +224,48 @@ def bench_offline(tmp, hours, rate_hz):
               f'({total:.1f} s in all): '
               + ', '.join(f'{k} {v:.1f} s ({100 * v / total:.0f} %)'
                           for k, v in sorted(steps.items(), key=lambda kv: -kv[1])), flush=True)
+    out['diagnostics_encoder'] = bench_diagnostics(
+        timers.last_call['serialize_diagnostic_array'], roll_s
+    )
     return out, bag
+
+
+def bench_diagnostics(call, roll_s, loops=200, repeat=7):
+    """CPU time per message of the C and the Python ``DiagnosticArray`` encoders (best of
+    ``repeat`` runs of ``loops`` messages each) on the arguments ``call`` of a replay's
+    ``serialize_diagnostic_array``."""
+    sys.path.insert(0, str(REPO / 'tests'))
+    from diagnostics_cases import reference_serialize_diagnostic_array
+    from msgs_util.diagnostics import serialize_diagnostic_array
+
+    args, kwargs = call
+    statuses = list(args[1])
+    args = (args[0], statuses, *args[2:])
+    data = serialize_diagnostic_array(*args, **kwargs)
+    assert data == reference_serialize_diagnostic_array(*args, **kwargs)
+    out = {
+        'statuses': len(statuses),
+        'key_values': sum(len(s.values) for s in statuses),
+        'bytes': len(data),
+    }
+    for label, encode in (('python_us', reference_serialize_diagnostic_array),
+                          ('c_us', serialize_diagnostic_array)):
+        best = float('inf')
+        for _ in range(repeat):
+            t0 = time.process_time()
+            for _ in range(loops):
+                encode(*args, **kwargs)
+            best = min(best, (time.process_time() - t0) / loops)
+        out[label] = best * 1e6
+    out['python_over_c'] = out['python_us'] / out['c_us']
+    n = roll_s  # one array per second of roll (publish_hz 1)
+    print(f'/diagnostics encoder, the estimator\'s DiagnosticArray ({out["statuses"]} statuses, '
+          f'{out["key_values"]} KeyValues, {out["bytes"]} bytes), CPU time per message: '
+          f'Python (the encoder before) {out["python_us"]:.0f} us, C (msgs_util._cdr) '
+          f'{out["c_us"]:.1f} us: {out["python_over_c"]:.1f} x faster; over the '
+          f'{n:.0f} messages of this replay {out["python_us"] * n * 1e-6:.2f} s -> '
+          f'{out["c_us"] * n * 1e-6:.2f} s', flush=True)
+    return out
 
 
 # ------------------------------------------------------------------------------------------
