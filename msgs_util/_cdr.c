@@ -5,15 +5,17 @@
  * Why by hand, and why in C: at every second of roll the error estimator (live, and the
  * offline replay) publishes one DiagnosticArray of 8 statuses with 57 KeyValues each, 456
  * key/value strings, most values floats formatted with 9 significant digits. The Python
- * encoder (a loop over the pairs: the key's CDR string from a cache, f'{v:.9g}', UTF-8,
- * the length and the padding of each string) took about 400 us a message, 1.2 s of CPU
- * of the replay of one hour of roll with the four instruments (of 15.8 s), and
- * cdr_key_values was the function with the most time of its own in the profile; no
- * library serializes a message without building its rclpy object first (rclpy's
- * serialize_message costs more than the Python encoder). This encoder writes the same
- * bytes in one pass, about 8 times faster (benchmarks/bench_replay.py prints the ratio
- * against the Python encoder of the tests, tests/diagnostics_reference.py, on the
- * estimator's own array).
+ * encoder it replaces (a loop over the pairs: the key's CDR string from a cache,
+ * f'{v:.9g}', UTF-8, the length and the padding of each string) took 300-320 us of CPU a
+ * message, and its cdr_key_values was the function with the most time of its own in the
+ * replay's profile; rclpy's serialize_message of the same message, already built as an
+ * rclpy object, takes 340 us (720 us with building it), and the other serializers
+ * (rosbags') also take message objects. This encoder writes the same bytes in one pass in 25-32 us, about 10 times
+ * faster: for half an hour of roll replayed with the four instruments, 0.58 s -> 0.06 s,
+ * the replay's whole encode step 1.1 s -> 0.5-0.6 s of CPU (benchmarks/bench_replay.py,
+ * which prints the ratio against the Python encoder, kept as the tests' reference in
+ * tests/diagnostics_cases.py, on the estimator's own array of the same run). About half
+ * of what remains is CPython's float formatting itself.
  *
  * The text of a value is msgs_util.diagnostics.value_text's: an exact float is formatted
  * here by CPython's own PyOS_double_to_string(v, 'g', 9, 0) -- what f'{v:.9g}' calls --
