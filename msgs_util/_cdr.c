@@ -153,17 +153,22 @@ static int put_text(buffer_t *b, PyObject *t)
     return rc;
 }
 
-/* str(key) unless the key is an exact str. */
-static int put_key(buffer_t *b, PyObject *key)
+/* put_text of a new reference t (NULL: the error of the call that made it), released. */
+static int put_new_text(buffer_t *b, PyObject *t)
 {
-    if (PyUnicode_CheckExact(key))
-        return put_text(b, key);
-    PyObject *t = PyObject_Str(key);
     if (t == NULL)
         return -1;
     int rc = put_text(b, t);
     Py_DECREF(t);
     return rc;
+}
+
+/* str(key) unless the key is an exact str. */
+static int put_key(buffer_t *b, PyObject *key)
+{
+    if (PyUnicode_CheckExact(key))
+        return put_text(b, key);
+    return put_new_text(b, PyObject_Str(key));
 }
 
 /* value_text(value): see the file's notes. */
@@ -313,12 +318,7 @@ static int level_of(PyObject *status, unsigned char *out)
 
 static int put_attr_text(buffer_t *b, PyObject *status, PyObject *name)
 {
-    PyObject *t = PyObject_GetAttr(status, name);
-    if (t == NULL)
-        return -1;
-    int rc = put_text(b, t);
-    Py_DECREF(t);
-    return rc;
+    return put_new_text(b, PyObject_GetAttr(status, name));
 }
 
 static int put_status(buffer_t *b, PyObject *status, PyObject *value_text)
