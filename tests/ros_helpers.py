@@ -154,6 +154,14 @@ def mounted_tmpfs(tmp_path, size):
         subprocess.run(['umount', '-l', str(point)], check=False)
 
 
+def param(name, value):
+    """An ``rclpy.parameter.Parameter`` for ``parameter_overrides`` (rclpy imported here, so
+    that importing this module starts nothing)."""
+    from rclpy.parameter import Parameter
+
+    return Parameter(name, value=value)
+
+
 def assert_same_summaries(live, offline, skip=('message',)):
     """A replay's final summaries against the live run's: every key of every channel,
     floats to 1e-9 (relative; means against the std), the rest equal; ``skip`` keys are

@@ -25,6 +25,7 @@ from gyro_nodes.pipeline import (
     roll_info_json,
 )
 from gyro_nodes.validate import RollRecordError, topic_token, topic_tokens
+from ros_helpers import param
 
 REPO = Path(__file__).resolve().parents[1]
 TIMEOUT = 30.0
@@ -322,12 +323,6 @@ def test_replay_of_a_bag_with_a_bad_roll_record_exits_2_without_traceback(tmp_pa
 # ------------------------------------------------------------------------------------------
 # nodes: topics, roll/params, parameters, bag_player loop
 # ------------------------------------------------------------------------------------------
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
-
-
 def test_estimator_survives_names_that_are_not_tokens(ros_context, ros_executor, spin_until,
                                                       unique_topic):
     from rclpy.node import Node
@@ -337,8 +332,8 @@ def test_estimator_survives_names_that_are_not_tokens(ros_context, ros_executor,
     from msgs_util.convert import arrays_to_joint_state
 
     est = ErrorEstimatorNode(context=ros_context, namespace=unique_topic,
-                             parameter_overrides=[_param('inputs', ['robot/joint_states']),
-                                                  _param('publish_hz', 50.0)])
+                             parameter_overrides=[param('inputs', ['robot/joint_states']),
+                                                  param('publish_hz', 50.0)])
     tap = Node('tap', context=ros_context, namespace=unique_topic)
     ros_executor.add_node(est)
     ros_executor.add_node(tap)
@@ -379,7 +374,7 @@ def test_latched_bad_roll_record_survives_restarts(ros_context, ros_executor, sp
         inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=unique_topic)
         est = ErrorEstimatorNode(
             context=ros_context, namespace=unique_topic,
-            parameter_overrides=[_param('inputs', ['gyrostabilizer/output'])])
+            parameter_overrides=[param('inputs', ['gyrostabilizer/output'])])
         ros_executor.add_node(inst)
         ros_executor.add_node(est)
         inp = est.inputs['gyrostabilizer/output']
@@ -429,15 +424,15 @@ def test_bag_player_loop_is_a_new_stream_for_each_lap(ros_context, ros_executor,
                        3, t0_ns=T0, namespace=unique_topic)
     assert n == 200
     player = BagPlayerNode(context=ros_context, autostart=False, parameter_overrides=[
-        _param('bag_path', str(tmp_path / 'roll')), _param('loop', True),
-        _param('rate', 20.0)])
+        param('bag_path', str(tmp_path / 'roll')), param('loop', True),
+        param('rate', 20.0)])
     inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=unique_topic)
     ros_executor.add_node(inst)
     ros_executor.add_node(player)
     assert spin_until(ros_executor, lambda: inst._sub.get_publisher_count() > 0, TIMEOUT)
     player.start()
     assert spin_until(ros_executor, lambda: player.lap >= 3, 120.0)
-    player.set_parameters([_param('loop', False)])           # ends with the fourth lap
+    player.set_parameters([param('loop', False)])           # ends with the fourth lap
     assert spin_until(ros_executor, lambda: player.finished, 120.0)
     total = player.published
     assert spin_until(ros_executor, lambda: inst.counts['received'] + (player.lap + 1)
@@ -470,8 +465,8 @@ def test_estimator_node_marks_a_dead_instrument_stale(ros_context, ros_executor,
 
     inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=unique_topic)
     est = ErrorEstimatorNode(context=ros_context, namespace=unique_topic, parameter_overrides=[
-        _param('inputs', ['gyrostabilizer/output']), _param('stale_s', 2.0),
-        _param('window_s', 60.0)])
+        param('inputs', ['gyrostabilizer/output']), param('stale_s', 2.0),
+        param('window_s', 60.0)])
     tap = Node('tap', context=ros_context, namespace=unique_topic)
     for node in (inst, est, tap):
         ros_executor.add_node(node)
@@ -518,7 +513,7 @@ def test_refused_channel_names_are_visible(ros_context, ros_executor, spin_until
     from msgs_util.convert import arrays_to_joint_state
 
     est = ErrorEstimatorNode(context=ros_context, namespace=unique_topic,
-                             parameter_overrides=[_param('inputs', ['robot/joint_states'])])
+                             parameter_overrides=[param('inputs', ['robot/joint_states'])])
     tap = Node('tap', context=ros_context, namespace=unique_topic)
     ros_executor.add_node(est)
     ros_executor.add_node(tap)

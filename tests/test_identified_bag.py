@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from gyro_nodes.core.roll import RollProcess, sample_roll
-from ros_helpers import assert_same_summaries
+from ros_helpers import assert_same_summaries, param
 
 # one band of period 2 pi / 1.6 = 3.9 s: the 300 s window holds 76 periods, the first
 # refit (100 s of stamps) 25, above the 20 that an identification needs
@@ -27,12 +27,6 @@ RATE_HZ = 10.0
 N = 3000
 T0_NS = 1_700_000_000_000_000_000
 NS = 'onboard'
-
-
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
 
 
 def _compare(live, offline):
@@ -66,9 +60,9 @@ def onboard_bag(tmp_path_factory):
             context=context,
             namespace=NS,
             parameter_overrides=[
-                _param('window_s', 300.0),
-                _param('refit_s', 100.0),
-                _param('max_components', 2),
+                param('window_s', 300.0),
+                param('refit_s', 100.0),
+                param('max_components', 2),
             ],
         )
         # a non-default instrument parameter, so that the replay must take it from the bag
@@ -76,17 +70,17 @@ def onboard_bag(tmp_path_factory):
             'gyrostabilizer',
             context=context,
             namespace=NS,
-            parameter_overrides=[_param('H', 40.0)],
+            parameter_overrides=[param('H', 40.0)],
         )
         est = ErrorEstimatorNode(
             context=context,
             namespace=NS,
             parameter_overrides=[
-                _param('inputs', ['gyrostabilizer/output']),
-                _param('settle_s', 2.0),
-                _param('bag_path', str(bag)),
-                _param('bag_fsync', False),
-                _param('bag_extra_topics', ['roll/imu:sensor_msgs/msg/Imu']),
+                param('inputs', ['gyrostabilizer/output']),
+                param('settle_s', 2.0),
+                param('bag_path', str(bag)),
+                param('bag_fsync', False),
+                param('bag_extra_topics', ['roll/imu:sensor_msgs/msg/Imu']),
             ],
         )
         tap = Node('tap', context=context, namespace=NS)

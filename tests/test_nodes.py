@@ -14,7 +14,7 @@ import pytest
 from gyro_nodes.core import RollGenerator, RollProcess, make_instrument
 from gyro_nodes.core.simulate import SampledSimulation
 from gyro_nodes.core.stats import ChannelStatistics
-from ros_helpers import DIAGNOSTIC_KEYS
+from ros_helpers import DIAGNOSTIC_KEYS, param
 
 TIMEOUT = 20.0
 
@@ -22,12 +22,6 @@ TIMEOUT = 20.0
 # ------------------------------------------------------------------------------------------
 # helpers
 # ------------------------------------------------------------------------------------------
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
-
-
 def _add(executor, *nodes):
     for node in nodes:
         executor.add_node(node)
@@ -105,7 +99,7 @@ def test_roll_generator_matches_core(ros_context, ros_executor, spin_until, uniq
         context=ros_context,
         namespace=unique_topic,
         autostart=False,
-        parameter_overrides=[_param(k, v) for k, v in params.items()],
+        parameter_overrides=[param(k, v) for k, v in params.items()],
     )
     tap = _Tap(ros_context, ros_executor, unique_topic)
     _add(ros_executor, gen)
@@ -156,10 +150,10 @@ def test_roll_generator_publishes_clock(ros_context, ros_executor, spin_until, u
         namespace=unique_topic,
         autostart=False,
         parameter_overrides=[
-            _param('realtime', False),
-            _param('publish_clock', True),
-            _param('rate_hz', 100.0),
-            _param('clock_hz', 10.0),
+            param('realtime', False),
+            param('publish_clock', True),
+            param('rate_hz', 100.0),
+            param('clock_hz', 10.0),
         ],
     )
     tap = _Tap(ros_context, ros_executor, unique_topic)
@@ -192,7 +186,7 @@ def test_roll_generator_realtime(ros_context, ros_executor, spin_until, unique_t
     gen = RollGeneratorNode(
         context=ros_context,
         namespace=unique_topic,
-        parameter_overrides=[_param('rate_hz', 200.0), _param('seed', 3)],
+        parameter_overrides=[param('rate_hz', 200.0), param('seed', 3)],
     )
     tap = _Tap(ros_context, ros_executor, unique_topic)
     got = tap.listen(Imu, 'roll/imu')
@@ -216,7 +210,7 @@ def test_roll_generator_follows_sim_time(ros_context, ros_executor, spin_until, 
     gen = RollGeneratorNode(
         context=ros_context,
         namespace=unique_topic,
-        parameter_overrides=[_param('use_sim_time', True), _param('rate_hz', 10.0)],
+        parameter_overrides=[param('use_sim_time', True), param('rate_hz', 10.0)],
     )
     tap = _Tap(ros_context, ros_executor, unique_topic)
     got = tap.listen(Imu, 'roll/imu')
@@ -243,14 +237,14 @@ def test_roll_generator_parameter_change_starts_a_stream(
         context=ros_context,
         namespace=unique_topic,
         autostart=False,
-        parameter_overrides=[_param('realtime', False)],
+        parameter_overrides=[param('realtime', False)],
     )
     tap = _Tap(ros_context, ros_executor, unique_topic)
     _add(ros_executor, gen)
     got = tap.listen(String, 'roll/params', QOS_LATCHED)
     gen.publish_next(5)
     assert spin_until(ros_executor, lambda: got, TIMEOUT)
-    res = gen.set_parameters([_param('lam', 0.7)])[0]
+    res = gen.set_parameters([param('lam', 0.7)])[0]
     assert res.successful, res.reason
     assert math.isnan(gen.get_parameter('nu').value)  # the alternative is no longer given
     gen.publish_next(5)
@@ -287,7 +281,7 @@ def _instrument_rig(ros_context, ros_executor, spin_until, ns, model, params=Non
         model,
         context=ros_context,
         namespace=ns,
-        parameter_overrides=[_param(k, v) for k, v in (params or {}).items()],
+        parameter_overrides=[param(k, v) for k, v in (params or {}).items()],
     )
     tap = _Tap(ros_context, ros_executor, ns)
     _add(ros_executor, node)
@@ -460,7 +454,7 @@ def _estimator_rig(ros_context, ros_executor, spin_until, ns, params=None, instr
     p = {'inputs': ['gyrostabilizer/output'], 'publish_hz': 20.0}
     p.update(params or {})
     est = ErrorEstimatorNode(
-        context=ros_context, namespace=ns, parameter_overrides=[_param(k, v) for k, v in p.items()]
+        context=ros_context, namespace=ns, parameter_overrides=[param(k, v) for k, v in p.items()]
     )
     _add(ros_executor, est, *nodes)
     tap = _Tap(ros_context, ros_executor, ns)
@@ -551,7 +545,7 @@ def test_estimator_theory_follows_the_instrument(
     want = stationary_stats(roll, make_instrument('gyrostabilizer'))
     assert inp.theory['alpha']['variance'] == pytest.approx(want['alpha']['variance'], rel=1e-12)
     inst_node = next(n for n in ros_executor.get_nodes() if n.get_name() == 'gyrostabilizer')
-    assert inst_node.set_parameters([_param('A', 60.0)])[0].successful
+    assert inst_node.set_parameters([param('A', 60.0)])[0].successful
     want = stationary_stats(roll, make_instrument('gyrostabilizer', {'A': 60.0}))
     assert spin_until(ros_executor, lambda: inp.values['A'] == 60.0, TIMEOUT)
     assert inp.theory['alpha']['variance'] == pytest.approx(want['alpha']['variance'], rel=1e-12)
@@ -609,7 +603,7 @@ def test_estimator_diagnostics_keys_and_levels(
     # tiny limits: ERROR for alpha, WARN for beta
     res = est.set_parameters(
         [
-            _param(
+            param(
                 'limits',
                 ['*/alpha: error_std=1e-9', 'gyrostabilizer/beta: warn_std=1e-9, error_std=10.0'],
             )

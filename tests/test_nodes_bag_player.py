@@ -8,17 +8,11 @@ import time
 
 import pytest
 
-from ros_helpers import run_python
+from ros_helpers import param, run_python
 
 TIMEOUT = 30.0
 T0 = 1_700_000_000_000_000_000
 STEP = 100_000_000  # 10 Hz
-
-
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
 
 
 def _write_bag(path, n=20):
@@ -46,8 +40,8 @@ def _player(context, bag, unique_topic, **params):
     from gyro_nodes.nodes.bag_player import BagPlayerNode
 
     remap = [f'{t}:=/{unique_topic}{t}' for t in ('/roll/imu', '/roll/params', '/other')]
-    overrides = [_param('bag_path', str(bag)), _param('remap', remap)]
-    overrides += [_param(k, v) for k, v in params.items()]
+    overrides = [param('bag_path', str(bag)), param('remap', remap)]
+    overrides += [param(k, v) for k, v in params.items()]
     return BagPlayerNode(context=context, autostart=False, parameter_overrides=overrides)
 
 
@@ -125,7 +119,7 @@ def test_player_start_offset_topics_and_clock(
     )
     assert f'/{unique_topic}/other' not in {n for n, _ in player.get_topic_names_and_types()}
     tap = Node('tap', context=ros_context)
-    sim = Node('sim', context=ros_context, parameter_overrides=[_param('use_sim_time', True)])
+    sim = Node('sim', context=ros_context, parameter_overrides=[param('use_sim_time', True)])
     imu, params, clock = [], [], []
     _listen(tap, Imu, f'/{unique_topic}/roll/imu', 1000, imu)
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -158,14 +152,14 @@ def test_player_refusals(ros_context, tmp_path):
     with pytest.raises(ParameterError, match='topics'):
         BagPlayerNode(
             context=ros_context,
-            parameter_overrides=[_param('bag_path', str(bag)), _param('topics', ['/nope'])],
+            parameter_overrides=[param('bag_path', str(bag)), param('topics', ['/nope'])],
         )
     with pytest.raises(ParameterError, match='remap'):
         parse_remaps(['/a:/b'])
     assert parse_remaps(['a:=b', '/c := /d']) == {'/a': 'b', '/c': '/d'}
     with pytest.raises(FileNotFoundError):
         BagPlayerNode(
-            context=ros_context, parameter_overrides=[_param('bag_path', str(tmp_path / 'x'))]
+            context=ros_context, parameter_overrides=[param('bag_path', str(tmp_path / 'x'))]
         )
 
 
@@ -210,9 +204,9 @@ def test_live_replay_through_the_nodes_equals_the_offline_replay(
         context=ros_context,
         namespace=ns,
         parameter_overrides=[
-            _param('inputs', [f'{m}/output' for m in models]),
-            _param('use_sim_time', True),
-            _param('settle_s', 2.0),
+            param('inputs', [f'{m}/output' for m in models]),
+            param('use_sim_time', True),
+            param('settle_s', 2.0),
         ],
     )
     # the roll's parameters first, so that the estimator has its theory before the samples

@@ -12,17 +12,11 @@ import time
 
 import pytest
 
-from ros_helpers import start_process, stop_processes
+from ros_helpers import param, start_process, stop_processes
 
 TIMEOUT = 30.0
 T0 = 1_700_000_000_000_000_000
 NS = 1_000_000_000
-
-
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
 
 
 def _stamp(msg):
@@ -52,11 +46,11 @@ def test_estimator_records_what_it_consumes_and_publishes(
         context=ros_context,
         namespace=ns,
         parameter_overrides=[
-            _param('inputs', ['gyrostabilizer/output', 'other/output']),
-            _param('bag_path', str(bag_path)),
-            _param('bag_chunk_s', 0.5),
-            _param('bag_extra_topics', ['roll/imu', '/nothing/here:std_msgs/msg/String']),
-            _param('publish_hz', 50.0),
+            param('inputs', ['gyrostabilizer/output', 'other/output']),
+            param('bag_path', str(bag_path)),
+            param('bag_chunk_s', 0.5),
+            param('bag_extra_topics', ['roll/imu', '/nothing/here:std_msgs/msg/String']),
+            param('publish_hz', 50.0),
         ],
     )
     tap = Node('tap', namespace=ns, context=ros_context)
@@ -144,11 +138,11 @@ def test_estimator_refuses_a_bag_path_in_use(ros_context, tmp_path):
     (tmp_path / 'used' / 'x').write_text('')
     with pytest.raises(ParameterError, match='bag_path.*not an empty directory'):
         ErrorEstimatorNode(
-            context=ros_context, parameter_overrides=[_param('bag_path', str(tmp_path / 'used'))]
+            context=ros_context, parameter_overrides=[param('bag_path', str(tmp_path / 'used'))]
         )
     with pytest.raises(ParameterError, match='bag_extra_topics'):
         ErrorEstimatorNode(
-            context=ros_context, parameter_overrides=[_param('bag_extra_topics', ['bad topic'])]
+            context=ros_context, parameter_overrides=[param('bag_extra_topics', ['bad topic'])]
         )
 
 

@@ -9,19 +9,13 @@ import numpy as np
 import pytest
 import yaml
 
-from ros_helpers import mounted_tmpfs
+from ros_helpers import mounted_tmpfs, param
 
 REPO = Path(__file__).resolve().parents[1]
 TIMEOUT = 30.0
 T0 = 1_700_000_000_000_000_000
 NS = 1_000_000_000
 STEP = 50_000_000  # 20 Hz
-
-
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
 
 
 def test_the_long_run_parameter_file_is_accepted(ros_context, tmp_path):
@@ -32,7 +26,7 @@ def test_the_long_run_parameter_file_is_accepted(ros_context, tmp_path):
     assert '{time}' in params['bag_path']
     params['bag_path'] = str(tmp_path / 'gyro_{time}')
     est = ErrorEstimatorNode(
-        context=ros_context, parameter_overrides=[_param(k, v) for k, v in params.items()]
+        context=ros_context, parameter_overrides=[param(k, v) for k, v in params.items()]
     )
     try:
         (bag,) = tmp_path.glob('gyro_*')
@@ -58,8 +52,8 @@ def test_split_and_retention_parameters_are_checked(ros_context, tmp_path, param
     from gyro_nodes.core.errors import ParameterError
     from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
 
-    overrides = [_param('bag_path', str(tmp_path / 'bag'))]
-    overrides += [_param(k, v) for k, v in params.items()]
+    overrides = [param('bag_path', str(tmp_path / 'bag'))]
+    overrides += [param(k, v) for k, v in params.items()]
     with pytest.raises(ParameterError, match=match):
         ErrorEstimatorNode(context=ros_context, parameter_overrides=overrides)
 
@@ -79,8 +73,8 @@ def _rig(ros_context, ros_executor, spin_until, ns, est_params, twin=False):
     est = ErrorEstimatorNode(
         context=ros_context,
         namespace=ns,
-        parameter_overrides=[_param('inputs', ['gyrostabilizer/output'])]
-        + [_param(k, v) for k, v in est_params.items()],
+        parameter_overrides=[param('inputs', ['gyrostabilizer/output'])]
+        + [param(k, v) for k, v in est_params.items()],
     )
     nodes = [inst, est]
     if twin:
@@ -89,7 +83,7 @@ def _rig(ros_context, ros_executor, spin_until, ns, est_params, twin=False):
                 'twin',
                 context=ros_context,
                 namespace=ns,
-                parameter_overrides=[_param('inputs', ['gyrostabilizer/output'])],
+                parameter_overrides=[param('inputs', ['gyrostabilizer/output'])],
             )
         )
     tap = Node('tap', namespace=ns, context=ros_context)
@@ -269,9 +263,9 @@ def test_bag_player_plays_a_split_bag_as_one(
         context=ros_context,
         autostart=False,
         parameter_overrides=[
-            _param('bag_path', str(bag)),
-            _param('rate', 20.0),
-            _param('remap', [f'/roll/imu:=/{unique_topic}/roll/imu']),
+            param('bag_path', str(bag)),
+            param('rate', 20.0),
+            param('remap', [f'/roll/imu:=/{unique_topic}/roll/imu']),
         ],
     )
     tap = Node('tap', context=ros_context)

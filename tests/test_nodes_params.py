@@ -5,6 +5,7 @@ import math
 import pytest
 
 from gyro_nodes.core import MODELS
+from ros_helpers import param
 
 KINDS = (
     'roll_generator',
@@ -14,12 +15,6 @@ KINDS = (
     'gyrocompass',
     'error_estimator',
 )
-
-
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
 
 
 def _node(kind, context, params=None, cli_args=None, namespace=None):
@@ -174,7 +169,7 @@ def test_bad_parameter_refused_at_run_time(ros_context, kind, name, bad, match, 
     try:
         before = node._table.values[name]  # (limits is declared without a value)
         snapshot = dict(node._table.values)
-        res = node.set_parameters([_param(name, bad)])[0]
+        res = node.set_parameters([param(name, bad)])[0]
         assert not res.successful
         assert match in res.reason
         assert node._table.values[name] == before
@@ -184,7 +179,7 @@ def test_bad_parameter_refused_at_run_time(ros_context, kind, name, bad, match, 
             (a == b) or (isinstance(a, float) and math.isnan(a) and math.isnan(b))
             for a, b in zip(node._table.values.values(), snapshot.values())
         )
-        res = node.set_parameters([_param(name, good)])[0]
+        res = node.set_parameters([param(name, good)])[0]
         assert res.successful, res.reason
         assert node.get_parameter(name).value == good
     finally:
@@ -195,12 +190,12 @@ def test_run_time_change_rebuilds_the_instrument(ros_context):
     node = _node('gyrocompass', ros_context)
     try:
         old = node.instrument
-        res = node.set_parameters([_param('Tk', 3600.0)])[0]
+        res = node.set_parameters([param('Tk', 3600.0)])[0]
         assert res.successful, res.reason
         assert node.instrument is not old
         assert node.instrument.params['k'] == pytest.approx(2 * math.pi / 3600.0)
         assert math.isnan(node.get_parameter('k').value)  # the alternative is not given now
-        res = node.set_parameters([_param('k', 1e-3)])[0]  # and back
+        res = node.set_parameters([param('k', 1e-3)])[0]  # and back
         assert res.successful and math.isnan(node.get_parameter('Tk').value)
         assert node.instrument.params['Tk'] == pytest.approx(2 * math.pi / 1e-3)
     finally:
@@ -210,7 +205,7 @@ def test_run_time_change_rebuilds_the_instrument(ros_context):
 def test_model_is_read_only(ros_context):
     node = _node('gyropendulum', ros_context)
     try:
-        res = node.set_parameters([_param('model', 'gyrocompass')])[0]
+        res = node.set_parameters([param('model', 'gyrocompass')])[0]
         assert not res.successful and 'read-only' in res.reason
     finally:
         node.destroy_node()

@@ -22,6 +22,7 @@ from gyro_nodes.param_records import (
     params_record_json,
     parse_params_record,
 )
+from ros_helpers import param
 
 TIMEOUT = 20.0
 
@@ -98,12 +99,6 @@ def test_input_health_levels():
 
 
 # -- an instrument node ---------------------------------------------------------------------
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
-
-
 def _quaternion(yaw, pitch, roll):
     """(x, y, z, w) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
@@ -122,7 +117,7 @@ def _rig(ros_context, ros_executor, spin_until, ns, model, params):
     from gyro_nodes.nodes.instrument import InstrumentNode
 
     node = InstrumentNode(model, context=ros_context, namespace=ns,
-                          parameter_overrides=[_param(k, v) for k, v in params.items()])
+                          parameter_overrides=[param(k, v) for k, v in params.items()])
     tap = Node('tap', namespace=ns, context=ros_context)
     for n in (node, tap):
         ros_executor.add_node(n)
@@ -168,7 +163,7 @@ def test_instrument_on_the_y_axis_of_a_general_orientation(
     np.testing.assert_allclose(np.array([m.position for m in out]), expected, rtol=0,
                                atol=1e-12)
     # a bad axis is refused with the reason, the old one kept
-    res = node.set_parameters([_param('axis', 'w')])[0]
+    res = node.set_parameters([param('axis', 'w')])[0]
     assert not res.successful and 'axis' in res.reason and node.axis == 'y'
 
 
@@ -177,7 +172,7 @@ def test_instrument_refuses_a_bad_axis_at_start_up(ros_context):
 
     with pytest.raises(ParameterError, match='axis'):
         InstrumentNode('gyropendulum', context=ros_context,
-                       parameter_overrides=[_param('axis', 'roll')])
+                       parameter_overrides=[param('axis', 'roll')])
 
 
 def test_instrument_records_its_parameters_and_reports_its_input(
@@ -197,7 +192,7 @@ def test_instrument_records_its_parameters_and_reports_its_input(
     pub.publish(roll_to_imu(t[-1], 0.0, 0.0, 'b'))              # duplicate
     pub.publish(roll_to_imu(t[-1] + 1, math.nan, 0.0, 'b'))     # nonfinite
     assert spin_until(ros_executor, lambda: node.counts['received'] == 12, TIMEOUT)
-    assert node.set_parameters([_param('a_H', 0.008)])[0].successful
+    assert node.set_parameters([param('a_H', 0.008)])[0].successful
     assert spin_until(ros_executor, lambda: len(records) == 2, TIMEOUT)
     rec = parse_params_record(records[1].data)
     assert rec.seq == 1 and rec.changed == ('a_H',) and rec.params['a_H'] == 0.008
@@ -209,7 +204,7 @@ def test_instrument_records_its_parameters_and_reports_its_input(
     assert values['processed'] == 10 and values['axis'] == 'x'
     assert node.publish_health()[1] == 0
     # a parameter that is not the node's does not restart the instrument or make a record
-    assert node.set_parameters([_param('use_sim_time', False)])[0].successful
+    assert node.set_parameters([param('use_sim_time', False)])[0].successful
     for _ in range(3):
         ros_executor.spin_once(timeout_sec=0.05)
     assert len(records) == 2
@@ -231,7 +226,7 @@ def test_estimator_applies_an_instrument_change_at_its_sample_and_records_where(
 
     ns = f'/{unique_topic}'
     est = ErrorEstimatorNode(context=ros_context, namespace=ns, parameter_overrides=[
-        _param('inputs', ['gyrostabilizer/output']), _param('bag_path', str(tmp_path / 'b'))])
+        param('inputs', ['gyrostabilizer/output']), param('bag_path', str(tmp_path / 'b'))])
     tap = Node('tap', namespace=ns, context=ros_context)
     for n in (est, tap):
         ros_executor.add_node(n)

@@ -13,18 +13,13 @@ import numpy as np
 import pytest
 
 from gyro_nodes.core.roll import RollProcess, sample_roll
+from ros_helpers import param
 
 # one band of period 2 pi / 1.6 = 3.9 s: the 300 s window holds 76 periods, the first
 # refit (100 s of stamps) 25, above the 20 that an identification needs
 TRUTH = {'variance': 0.02, 'mu': 0.2, 'lam': 1.6}
 RATE_HZ = 10.0
 N = 3000
-
-
-def _param(name, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
 
 
 def _imu(t_ns, angle, rate):
@@ -63,9 +58,9 @@ def _stream(ros_context, executor, spin_until, ns, with_estimator):
         context=ros_context,
         namespace=ns,
         parameter_overrides=[
-            _param('window_s', 300.0),
-            _param('refit_s', 100.0),
-            _param('max_components', 2),
+            param('window_s', 300.0),
+            param('refit_s', 100.0),
+            param('max_components', 2),
         ],
     )
     inst = InstrumentNode('gyrostabilizer', context=ros_context, namespace=ns)
@@ -75,7 +70,7 @@ def _stream(ros_context, executor, spin_until, ns, with_estimator):
         est = ErrorEstimatorNode(
             context=ros_context,
             namespace=ns,
-            parameter_overrides=[_param('inputs', ['gyrostabilizer/output'])],
+            parameter_overrides=[param('inputs', ['gyrostabilizer/output'])],
         )
         nodes.append(est)
     tap = Node('tap', context=ros_context, namespace=ns)
@@ -273,7 +268,7 @@ def test_bad_input_is_counted_and_skipped_and_a_refusal_keeps_the_node_alive(
     ident = RollIdentifierNode(
         context=ros_context,
         namespace=ns,
-        parameter_overrides=[_param('window_s', 5.0), _param('refit_s', 4.0)],
+        parameter_overrides=[param('window_s', 5.0), param('refit_s', 4.0)],
     )
     tap = Node('tap', context=ros_context, namespace=ns)
     ros_executor.add_node(ident)
@@ -318,7 +313,7 @@ def test_parameters_are_refused_with_the_reason(ros_context):
     from gyro_nodes.nodes.roll_identifier import RollIdentifierNode
 
     with pytest.raises(ParameterError, match="axis = 'w': must be 'x', 'y' or 'z'"):
-        RollIdentifierNode(context=ros_context, parameter_overrides=[_param('axis', 'w')])
+        RollIdentifierNode(context=ros_context, parameter_overrides=[param('axis', 'w')])
 
 
 def test_axis_parameter_of_the_identifier_and_the_instruments(
@@ -347,10 +342,10 @@ def test_axis_parameter_of_the_identifier_and_the_instruments(
             'gyrostabilizer',
             context=ros_context,
             namespace=ns,
-            parameter_overrides=[_param('axis', axis)],
+            parameter_overrides=[param('axis', axis)],
         )
         idents[axis] = RollIdentifierNode(
-            context=ros_context, namespace=ns, parameter_overrides=[_param('axis', axis)]
+            context=ros_context, namespace=ns, parameter_overrides=[param('axis', axis)]
         )
         ros_executor.add_node(inst)
         ros_executor.add_node(idents[axis])
@@ -379,5 +374,5 @@ def test_axis_parameter_of_the_identifier_and_the_instruments(
     np.testing.assert_allclose(idents['y'].window.snapshot()[2], x[:n, 0], rtol=1e-12, atol=1e-15)
     with pytest.raises(Exception, match="axis = 'q': must be 'x', 'y' or 'z'"):
         InstrumentNode(
-            'gyrostabilizer', context=ros_context, parameter_overrides=[_param('axis', 'q')]
+            'gyrostabilizer', context=ros_context, parameter_overrides=[param('axis', 'q')]
         )
