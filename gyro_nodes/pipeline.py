@@ -231,9 +231,7 @@ class InstrumentPipeline:
         self.dt_s = None
         self.unsupported_reason = None
         self._first = None         # (t_ns, angle, rate, tag) waiting for a second stamp
-        self._sim = None
-        self._sim_key = None
-        self._built = {}           # (base, dt) -> the simulator built for this run's law
+        self._forget_simulators()
         self._gate = None
         self._max_gap_s = None
         self.configure(instrument, max_gap_s)
@@ -267,9 +265,7 @@ class InstrumentPipeline:
         self.instrument = instrument
         self.channels = instrument.channels
         self._max_gap_s = max_gap_s
-        self._sim = None
-        self._sim_key = None
-        self._built = {}
+        self._forget_simulators()
         if self.dt_s is not None:
             self._make_gate()
 
@@ -278,11 +274,15 @@ class InstrumentPipeline:
         simulator's initial state (``roll`` may be None); restarts at the next sample."""
         self.roll = roll
         self._set_dt(float(dt_s))
-        self._sim = None            # a new stream: restart from its first sample
-        self._sim_key = None
-        self._built = {}
+        self._forget_simulators()   # a new stream: restart from its first sample
         if self._gate is not None:
             self._gate.reset()
+
+    def _forget_simulators(self):
+        """A new instrument or roll law: the next sample builds the simulator anew."""
+        self._sim = None
+        self._sim_key = None
+        self._built = {}  # (base, dt) -> the simulator built for this law (_simulator)
 
     def _set_dt(self, dt):
         if self.dt_s != dt:
