@@ -82,19 +82,27 @@ def _table(result):
     head = ['channel', 'samples', 'rejected', 'std', 'std 95% CI', 'theory std', 'std/theory',
             'mean', 'theory mean', 'theory_source', 'predicted std 95% CI']
     rows = []
+    marks = []
     for name, d in result.summaries.items():
         lo, hi = d['ci95_variance_low'], d['ci95_variance_high']
         ci = '-' if math.isnan(lo) else f'[{_fmt(math.sqrt(lo))}, {_fmt(math.sqrt(hi))}]'
         th = (result.theory or {}).get(name, {})
         pci = ('-' if th.get('predicted_std_ci95_low') is None else
                f'[{_fmt(th["predicted_std_ci95_low"])}, {_fmt(th["predicted_std_ci95_high"])}]')
+        ratio = _fmt(d['std_ratio'], 3)
+        if d.get('sampling_note'):
+            marks.append(f'  {name}: {d["sampling_note"]}')
+            ratio += ' *'
         rows.append([name, str(d['samples']), str(d['rejected']), _fmt(d['std']), ci,
-                     _fmt(d['theory_std']), _fmt(d['std_ratio'], 3), _fmt(d['mean']),
+                     _fmt(d['theory_std']), ratio, _fmt(d['mean']),
                      _fmt(d['theory_mean']), th.get('theory_source') or '-', pci])
     widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]
     lines = ['  '.join(h.ljust(w) for h, w in zip(head, widths))]
     lines.append('-' * len(lines[0]))
     lines += ['  '.join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    if marks:
+        lines += ['', '* not resolved by the sampling: the std estimates the sampled path, '
+                  'not the theory'] + marks
     lines += ['', 'theory:'] + _origin_lines(result.theory_origin or {})
     lines += ['', 'parameters (start values; from the bag, the parameter file or the defaults):']
     lines += _params_lines(result.params)

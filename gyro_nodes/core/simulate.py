@@ -51,7 +51,12 @@ from .theory import (
 )
 
 __all__ = ['SimBlock', 'ExactSimulation', 'SampledSimulation', 'simulate', 'hermite_map',
-           'lagrange_map', 'sampled_path_variance']
+           'lagrange_map', 'sampled_path_variance', 'sampling_check', 'SAMPLING_TOLERANCE']
+
+#: Relative difference of a channel's std on the sampled path from the continuous theory's
+#: beyond which the sampling does not resolve the channel (:func:`sampling_check`); the
+#: forecast's agreement (:data:`gyro_nodes.core.forecast.AGREEMENT`) is the same 1 %.
+SAMPLING_TOLERANCE = 0.01
 
 
 @dataclass
@@ -656,6 +661,74 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
                 out[ch] = {'mean': float(dc[i] * -e_rate_gd), 'variance': None, 'std': None,
                            'rounding': abs(float(dc[i])) * e_rounding,
                            'reason': 'non-Gaussian (product forcing): only its mean is exact'}
+    return out
+
+
+def sampling_check(roll, instrument, dt, theory_std, tolerance=SAMPLING_TOLERANCE,
+                   max_factor=64):
+    """Whether sampling at ``dt`` resolves each channel: the sampled path against theory.
+
+    An instrument driven by the samples of the roll (the nodes, the replay) sees the roll
+    reconstructed between samples; where the instrument responds above the roll's sampled
+    band (the gyrotachometer at 119 rad/s, under an angle-form roll whose rate spectrum
+    falls only as w^-2), the output of the sampled path has another variance than the
+    continuous theory says: at 10 Hz its std is 0.68 of the theory's. The statistics then
+    estimate the sampled path, and comparing them with the theory would be wrong; the exact
+    variance of the sampled path (:func:`sampled_path_variance`) says by how much.
+
+    Parameters
+    ----------
+    roll : RollProcess
+        Irregular roll.
+    instrument : Instrument
+    dt : float
+        The roll's sample step, s.
+    theory_std : dict
+        channel -> the continuous theory's std (None where it has none).
+    tolerance : float, optional
+        Largest ``|sampled std / theory std - 1|`` of a resolved channel.
+    max_factor : int, optional
+        Rates up to this times ``1 / dt`` (by doublings) are tried for ``needed_hz``.
+
+    Returns
+    -------
+    dict
+        channel -> ``{'sampled_std', 'ratio', 'resolved', 'needed_hz'}`` for every channel
+        with a std in both (the compass deviation has only its mean: left out).
+        ``needed_hz``: where the channel is not resolved, the lowest rate ``2^k / dt`` that
+        resolves it, None if none up to ``max_factor / dt`` does. A channel whose sampled
+        variance is not known to better than the tolerance (its rounding bound) is left out.
+
+    Raises
+    ------
+    ParameterError
+        For harmonic roll, or what :class:`SampledSimulation` refuses.
+    """
+
+    def ratios(step):
+        out = {}
+        for ch, s in sampled_path_variance(roll, instrument, step).items():
+            th = theory_std.get(ch)
+            if s['variance'] is None or not th:
+                continue
+            if s['rounding'] > 0.5 * tolerance * s['variance']:
+                continue  # rounding, not sampling, would decide it
+            out[ch] = (s['std'], s['std'] / th)
+        return out
+
+    first = ratios(dt)
+    out = {}
+    for ch, (std, ratio) in first.items():
+        out[ch] = {'sampled_std': std, 'ratio': ratio,
+                   'resolved': abs(ratio - 1.0) <= tolerance, 'needed_hz': None}
+    pending = {ch for ch, r in out.items() if not r['resolved']}
+    factor = 2
+    while pending and factor <= max_factor:
+        for ch, (_, ratio) in ratios(dt / factor).items():
+            if ch in pending and abs(ratio - 1.0) <= tolerance:
+                out[ch]['needed_hz'] = factor / dt
+                pending.discard(ch)
+        factor *= 2
     return out
 
 

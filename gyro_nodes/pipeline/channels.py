@@ -5,16 +5,18 @@ level and message of a channel summary (:func:`channel_level`) and its
 statistics (:data:`STAT_FIELDS`).
 """
 
+import json
 import math
 
 from ..core.errors import InfiniteVarianceError, ParameterError
+from ..core.simulate import SAMPLING_TOLERANCE, sampling_check
 from ..core.stats import batch_parameters
 from ..core.theory import harmonic_response, stationary_stats
 from .identified import PREDICTED_FIELDS
 
 __all__ = ['STAT_FIELDS', 'REJECT_KEYS', 'BATCH_FACTOR_MIN', 'HEALTH_DEFAULTS', 'is_given',
            'parse_limits', 'channel_theory', 'float_or_nan', 'check_health', 'channel_level',
-           'summary_status']
+           'summary_status', 'sampling_note']
 
 _NAN = float('nan')
 
@@ -83,14 +85,58 @@ def _slowest_time(instrument):
     return 1.0 / re.min() if re.size else _NAN
 
 
-def channel_theory(roll, instrument, factor=20.0):
+_SAMPLING_CACHE = {}
+_SAMPLING_CACHE_SIZE = 256
+
+
+def _sampling(roll, instrument, dt_s, theory_std):
+    """:func:`~gyro_nodes.core.simulate.sampling_check`, kept for the last few rolls,
+    instruments and steps (a theory update of the same ones, e.g. after a gap or in each
+    replay of one bag, does not solve the discrete Lyapunov equations again); {} where the
+    check cannot be made."""
+    key = (json.dumps(roll.as_dict(), sort_keys=True, default=repr), instrument.name,
+           json.dumps(instrument.as_dict(), sort_keys=True, default=repr), float(dt_s))
+    hit = _SAMPLING_CACHE.get(key)
+    if hit is None:
+        try:
+            hit = sampling_check(roll, instrument, dt_s, theory_std)
+        except (ParameterError, InfiniteVarianceError, ArithmeticError, ValueError):
+            hit = {}
+        if len(_SAMPLING_CACHE) >= _SAMPLING_CACHE_SIZE:
+            _SAMPLING_CACHE.pop(next(iter(_SAMPLING_CACHE)))
+        _SAMPLING_CACHE[key] = hit
+    return hit
+
+
+def sampling_note(check, dt_s):
+    """The words of a channel the sampling does not resolve (``check``: one channel's
+    :func:`~gyro_nodes.core.simulate.sampling_check`), '' for a resolved one."""
+    if check is None or check['resolved']:
+        return ''
+    need = check['needed_hz']
+    tol = f'{100 * SAMPLING_TOLERANCE:g} %'
+    where = (f'sample at {need:.4g} Hz or faster for {tol}' if need
+             else f'not within {tol} even at {64 / dt_s:.4g} Hz')
+    return (f'sampled at {1.0 / dt_s:.4g} Hz the output has std {check["sampled_std"]:.4g}, '
+            f'{100 * (check["ratio"] - 1.0):+.3g} % from the theory: the sampling does not '
+            f'resolve this channel ({where})')
+
+
+def channel_theory(roll, instrument, factor=20.0, dt_s=None):
     """Theory of every channel of ``instrument`` under ``roll`` for the error estimator.
+
+    With the roll's sample step ``dt_s``, each channel of an irregular roll also gets
+    ``sampled_std``, the exact std of the output that the instrument gives when driven by
+    the roll's samples (:func:`~gyro_nodes.core.simulate.sampling_check`: what the
+    statistics estimate), and ``sampling_note``, which says so where it differs from ``std``
+    by more than :data:`~gyro_nodes.core.simulate.SAMPLING_TOLERANCE` ('' elsewhere).
 
     Returns
     -------
     dict
         channel -> ``{'mean', 'variance', 'std', 'batch_s', 'tau_bias_s', 'reason'}`` (None
-        where undefined, ``reason`` says why). Irregular roll: :func:`stationary_stats` and
+        where undefined, ``reason`` says why), with ``sampled_std`` and ``sampling_note``
+        given ``dt_s``. Irregular roll: :func:`stationary_stats` and
         :func:`gyro_nodes.core.stats.batch_parameters` (``factor`` times the longest
         correlation time of the channel's Gaussian part, and its ``tau_bias_s`` for the
         bias correction of the interval); where the compass's product forcing makes
@@ -124,6 +170,12 @@ def channel_theory(roll, instrument, factor=20.0):
                     if math.isfinite(slow):
                         th['batch_s'] = max(th['batch_s'] or 0.0, slow)
             out[ch] = th
+        if dt_s is not None and math.isfinite(dt_s) and dt_s > 0:
+            checks = _sampling(roll, instrument, dt_s, {ch: t['std'] for ch, t in out.items()})
+            for ch, th in out.items():
+                c = checks.get(ch)
+                th['sampled_std'] = None if c is None else c['sampled_std']
+                th['sampling_note'] = sampling_note(c, dt_s)
         return out
     hr = harmonic_response(roll, instrument)
     period = 2.0 * math.pi / roll.omega
@@ -232,6 +284,8 @@ def channel_level(d, th, theory_error):
              'may be too narrow')
     if d.get('roll_error'):
         flag(1, f'roll/params refused: {d["roll_error"]}')
+    if th.get('sampling_note') and d['samples']:
+        flag(1, th['sampling_note'])
     if notes:
         text += ('; ' if d['samples'] else ': ') + '; '.join(notes)
     return level, text

@@ -198,7 +198,8 @@ class EstimatorInput:
         given = {k: v for k, v in self.values.items() if is_given(v)}
         try:
             inst = make_instrument(self.model, given)
-            self.theory = channel_theory(self.roll_info.roll, inst, self.batch_factor)
+            self.theory = channel_theory(self.roll_info.roll, inst, self.batch_factor,
+                                         dt_s=self.roll_info.dt_s)
             self.theory_error = None
         except (ParameterError, InfiniteVarianceError, ArithmeticError) as e:
             self.theory = {}
@@ -456,6 +457,8 @@ class EstimatorInput:
                 'window_ci95_variance_high': _num(wci[1]),
                 'theory_mean': _num(th.get('mean')),
                 'theory_variance': _num(th.get('variance')), 'theory_std': _num(t_std),
+                'sampled_theory_std': _num(th.get('sampled_std')),
+                'sampling_note': th.get('sampling_note') or '',
                 'std_ratio': (s['std'] / t_std if s['std'] is not None and t_std
                               else _NAN),
                 'warn_std': _num(rule.get('warn_std')),
