@@ -18,6 +18,7 @@ identification's minimum being 20), and one of 20 s (refused: 2.7 periods).
 
 import contextlib
 import csv
+import html
 import io
 import json
 import math
@@ -142,7 +143,7 @@ def _close(a, b):
 MEASURED = ('samples', 'rejected', 'restarts', 'mean', 'std', 'variance', 'ci95_variance_low',
             'ci95_variance_high', 'n_eff', 'theory_mean', 'theory_std', 'std_ratio',
             'theory_source', 'predicted_std', 'predicted_std_ci95_low',
-            'predicted_std_ci95_high', 'level')
+            'predicted_std_ci95_high', 'level', 'batches', 'batch_s')
 
 
 @pytest.fixture(scope='module')
@@ -184,10 +185,22 @@ def test_table_equals_replay_and_identify_json(fleet, identified_run, tmp_path):
             assert row['ident_K'] == ident['K'] == 1
             assert _close(row['ident_variance'], ident['variance'])
         assert len(rep['summaries']) == 8
+        for row in mine.values():
+            # a std without an interval is marked beside it, and only such a std
+            short = row['std'] is not None and row['ci95_variance_low'] is None
+            assert (row['measured_note'] is not None) == short, row
+            if short:
+                assert row['measured_note'] == (
+                    'no 95% interval: record too short for this channel (needs 10 batches '
+                    f'of {row["batch_s"]:.0f} s, has {row["batches"]})')
         r0 = next(iter(mine.values()))
         assert r0['version'] == __version__ and len(r0['content_hash']) == 64
         assert json.loads(r0['params'])['identify'] is True
         assert r0['t_end_ns'] > r0['t_start_ns'] and r0['span_s'] > 290
+    # 300 s is shorter than 10 batches of the slow channels (the compass's deviation)
+    # and longer than those of the fast ones: both kinds are in the table
+    notes = {r['measured_note'] is None for r in ok}
+    assert notes == {True, False}
     changed = [r for r in ok if r['input'].endswith('_changed')]
     # the new stream halfway: fresh statistics from its first sample, the second half only
     assert len(changed) == 16 and all(r['samples'] == 1500 for r in changed)
@@ -393,6 +406,9 @@ def test_recorded_statistics_are_the_last_published(fleet, tmp_path):
         # roll's theory std), which the estimator does not publish (nan for a declared roll)
         for k in (set(STAT_FIELDS) & set(MEASURED)) - set(PREDICTED_FIELDS):
             assert _close(row[k], summ[k]), (row['channel'], k)
+        short = row['std'] is not None and row['ci95_variance_low'] is None
+        assert (row['measured_note'] is not None) == short
+    assert any(row['measured_note'] for row in res['rows'])
     bare = run_input(good, opts)
     assert not bare['ok'] and bare['rows'][0]['stage'] == 'recorded'
     assert 'has no estimator statistics' in bare['rows'][0]['reason']
@@ -414,7 +430,11 @@ def test_report_pages_of_the_inputs(fleet, tmp_path):
     with open(page, encoding='utf-8') as f:
         assert 'gyrostabilizer' in f.read()
     with open(write_index(str(tmp_path), res['rows']), encoding='utf-8') as f:
-        assert f'href="reports/{name}/index.html"' in f.read()
+        text = f.read()
+    assert f'href="reports/{name}/index.html"' in text
+    # the too-short channels' stds are marked on the page as in the table
+    notes = [r['measured_note'] for r in res['rows'] if r['measured_note']]
+    assert notes and all(html.escape(n) in text for n in notes)
 
 
 def test_a_scheduler_not_reached_is_one_line(tmp_path, capsys):

@@ -2,7 +2,8 @@
 
 One figure a ship: one panel a channel (``<model>/<channel>``), on the time axis the
 inputs' start times (UTC; a CSV record without absolute times by its order), the measured
-std (recorded or replayed) with its 95% interval, and the predicted std: the
+std (recorded or replayed) with its 95% interval (a std without one, from a record too short
+for the channel, drawn as a cross: not a number to compare), and the predicted std: the
 identification's (``--identify``, with its interval) where there is one, else the replay's
 theory. Then the error rows with their reasons, and the table of the ok rows. The figures
 are drawn on matplotlib's Agg canvas as the report's are
@@ -76,11 +77,19 @@ def ship_figure(ship, rows):
         hi = [None if r['ci95_variance_high'] is None else math.sqrt(r['ci95_variance_high'])
               for r in mine]
         pred = [_predicted(r) for r in mine]
-        pts = [(a, v, b, c) for a, v, b, c in zip(x, meas, lo, hi) if v is not None]
+        pts = [(a, v, b, c) for a, v, b, c in zip(x, meas, lo, hi)
+               if v is not None and b is not None]
         if pts:
             xs, ys, ls, hs = zip(*pts)
             ax.errorbar(xs, ys, yerr=_bars(ys, ls, hs), fmt='o', ms=4, capsize=2,
-                        label='measured std')
+                        color='C0', label='measured std')
+        # a std without an interval (record too short for the channel): marked, not a point
+        # to compare with the prediction (the table's measured_note says why)
+        pts = [(a, v) for a, v, b in zip(x, meas, lo) if v is not None and b is None]
+        if pts:
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, 'x', ms=5, color='C3', linestyle='none',
+                    label='measured, no interval (too short)')
         pts = [(a, p[0], p[1], p[2]) for a, p in zip(x, pred) if p[0] is not None]
         if pts:
             xs, ys, ls, hs = zip(*pts)
@@ -146,7 +155,8 @@ def write_index(out_dir, rows):
     parts.append('<h2>Rows</h2>')
     parts.append(_table_html(ok, ['input', 'ship', 'model', 'channel', 'span_s', 'samples',
                                   'std', 'theory_std', 'predicted_std', 'ident_K',
-                                  'ident_predicted_std', 'theory_source']))
+                                  'ident_predicted_std', 'theory_source',
+                                  'measured_note']))
     parts.append('</body></html>')
     path = os.path.join(out_dir, 'index.html')
     atomic_write(path, lambda f: f.write('\n'.join(parts)), mode='w')

@@ -14,7 +14,9 @@ order (:data:`COLUMNS`):
   ``replay_params`` (JSON of the replay's parameters per node, as ``replay --json``'s
   ``params``: values, where each came from, changes replayed), ``theory_origin`` (JSON);
 - the statistics: ``measured_source`` (``recorded`` or ``replayed``) and the fields of
-  :data:`gyro_nodes.fleet.task.MEASURED_FIELDS`, as ``replay --json`` prints them;
+  :data:`gyro_nodes.fleet.task.MEASURED_FIELDS`, as ``replay --json`` prints them, and
+  ``measured_note``: why a std has no 95% interval, where it has none (the record is too
+  short for the channel: :func:`gyro_nodes.fleet.task.measured_note`);
 - the identification (``--identify``): ``ident_K``, ``ident_variance``, ``ident_n_used``,
   ``ident_duration_s`` and the channel's ``ident_predicted_mean``, ``ident_predicted_std``,
   ``ident_predicted_std_ci95_low``, ``ident_predicted_std_ci95_high``,
@@ -43,7 +45,7 @@ CSV = 'fleet.csv'
 
 _STR, _INT, _FLOAT = 'string', 'int64', 'float64'
 _MEASURED_TYPES = {'samples': _INT, 'rejected': _INT, 'restarts': _INT, 'level': _INT,
-                   'theory_source': _STR}
+                   'batches': _INT, 'theory_source': _STR}
 #: ``(name, type)`` of every column, in order.
 COLUMNS = (
     [('input', _STR), ('ship', _STR), ('model', _STR), ('channel', _STR),
@@ -51,6 +53,7 @@ COLUMNS = (
      ('version', _STR), ('params', _STR), ('params_key', _STR), ('replay_params', _STR),
      ('theory_origin', _STR), ('measured_source', _STR)]
     + [(k, _MEASURED_TYPES.get(k, _FLOAT)) for k in MEASURED_FIELDS]
+    + [('measured_note', _STR)]
     + [(f'ident_{k}', _INT if k in ('K', 'n_used') else _FLOAT) for k in IDENT_FIELDS]
     + [(f'ident_predicted_{k}', _STR if k == 'reason' else _FLOAT) for k in IDENT_PREDICTED]
     + [('status', _STR), ('stage', _STR), ('error_kind', _STR), ('reason', _STR),

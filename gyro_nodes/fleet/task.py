@@ -42,14 +42,15 @@ import time
 from .. import __version__
 from .inputs import content_hash, local_copy
 
-__all__ = ['run_input', 'MEASURED_FIELDS', 'IDENT_FIELDS', 'error_row']
+__all__ = ['run_input', 'MEASURED_FIELDS', 'IDENT_FIELDS', 'error_row', 'measured_note']
 
 #: Fields of a replay summary (``replay --json`` ``summaries``) or of the recorded statistics
 #: that the table keeps, one column each.
 MEASURED_FIELDS = ('samples', 'rejected', 'restarts', 'mean', 'std', 'variance',
                    'ci95_variance_low', 'ci95_variance_high', 'n_eff', 'theory_mean',
                    'theory_std', 'std_ratio', 'theory_source', 'predicted_std',
-                   'predicted_std_ci95_low', 'predicted_std_ci95_high', 'level')
+                   'predicted_std_ci95_low', 'predicted_std_ci95_high', 'level', 'batches',
+                   'batch_s')
 #: The identification's columns: ``ident_<key>`` of its document (``identify --json``) and
 #: ``ident_<key>`` of its prediction for the channel.
 IDENT_FIELDS = ('K', 'variance', 'n_used', 'duration_s')
@@ -60,6 +61,28 @@ def _finite(x):
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
+
+
+#: Complete batches a 95% interval needs (:class:`gyro_nodes.core.stats.ChannelStatistics`).
+MIN_BATCHES = 10
+
+
+def measured_note(row):
+    """What the measured std of ``row`` cannot say, or None.
+
+    A std without a 95% interval comes from a record too short for the channel: fewer than
+    :data:`MIN_BATCHES` complete batches of its correlation time, so the number is not an
+    estimate of the channel's std to compare with theory (on a 300 s record the compass's
+    deviation, of batches near 500 s, reads an order of magnitude below theory). The row says
+    so beside the number, in the words of the report page.
+    """
+    if row.get('std') is None or row.get('ci95_variance_low') is not None:
+        return None
+    b, b_s = row.get('batches'), row.get('batch_s')
+    if b_s is None:
+        return 'no 95% interval: not a random roll or no batch length'
+    return (f'no 95% interval: record too short for this channel (needs {MIN_BATCHES} '
+            f'batches of {b_s:.0f} s, has {int(b or 0)})')
 
 
 def error_row(source, stage, kind, reason, base=None):
@@ -138,7 +161,7 @@ def _recorded(path):
         for k in MEASURED_FIELDS:
             v = ch.stats.get(k)
             row[k] = None if v is None or not v.size else _finite(float(v[-1]))
-        for k in ('samples', 'rejected', 'restarts', 'level'):
+        for k in ('samples', 'rejected', 'restarts', 'level', 'batches'):
             if row[k] is not None:
                 row[k] = int(row[k])
         out[('/' + ch.ns.strip('/'), ch.model, ch.channel)] = row   # '/ship', as replay's
@@ -309,6 +332,7 @@ def run_input(source, opts, known=frozenset(), scratch=None):
                    origin.get(ship), sort_keys=True, default=str)}
         row.update({k: None for k in MEASURED_FIELDS})
         row.update(measured.get((ship, model, channel), {}))
+        row['measured_note'] = measured_note(row)
         if ship in docs:
             row.update(_ident_columns(docs[ship], model, channel))
         rows.append(row)
