@@ -237,3 +237,20 @@ def test_triple_exp_integral_by_eigenvectors_equals_the_kronecker_solve():
         args = (A1, u1, v1, A1, u2, v2, A3, u3, v3)
         ref = theory._triple_exp_integral_kron(*args)
         assert theory._triple_exp_integral(*args) == pytest.approx(ref, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize('heading', [90.0, 270.0])
+def test_a_channel_the_roll_does_not_reach_is_zero_by_both_methods(heading):
+    """The compass's gamma at a course of 90 or 270 deg: both theories give rounding
+    (1e-37 against a roll variance of 1e-2), which is zero, not two numbers 70 % apart; the
+    row says why and counts as undefined, not as a miss."""
+    c = forecast_condition(SEA, SHIP, heading, 12.0)
+    row = c['predicted']['gyrocompass']['gamma']
+    assert (row['std'], row['variance'], row['std_quadrature']) == (0.0, 0.0, 0.0)
+    assert row['reason'] == 'the roll does not reach this channel at this course'
+    assert row['relative_difference'] is None and row['agrees'] is None
+    t = agreement_table({'conditions': [c]})['gyrocompass/gamma']
+    assert (t['misses'], t['undefined']) == (0, 1)
+    # a course off the zero is reached: a real std, compared
+    near = forecast_condition(SEA, SHIP, heading + 15.0, 12.0)['predicted']['gyrocompass']
+    assert near['gamma']['std'] > 1e-4 and near['gamma']['relative_difference'] is not None

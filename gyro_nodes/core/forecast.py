@@ -286,11 +286,17 @@ def _predict_model(rs, fit_roll, inst, resp=None):
         row['linear'] = linear
         vq = float(np.sum(rs.mass * H2[:, inst.channel_index(ch)]))
         linear_only = pf is None or ch == pf[1] or _product_gain(inst) == 0.0
-        if row['variance'] is None and vq <= 1e-24 * rs.variance and linear_only:
+        lyap = row['variance']
+        if vq <= 1e-24 * rs.variance and linear_only and (
+            lyap is None or lyap <= 1e-24 * rs.variance
+        ):
             # a channel the roll does not reach (the compass at course 0 or 180: K1 = 0, or
-            # sin(pi) of it), whose zero variance the theory will not give in floating point
+            # sin(pi) of it; its gamma at 90 and 270), whose zero variance the theory gives
+            # as nothing or as rounding (1e-37 against a roll variance of 1e-2): zero by both
+            # methods, not a relative difference of two rounding errors
             row.update(mean=0.0, variance=0.0, std=0.0)
             row['reason'] = 'the roll does not reach this channel at this course'
+            vq = 0.0
         if not linear:
             row['variance_linear'] = s.get('variance_gaussian')
             row['variance_product'] = s.get('variance_product')
