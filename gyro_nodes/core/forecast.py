@@ -287,8 +287,10 @@ def _predict_model(rs, fit_roll, inst, resp=None):
         vq = float(np.sum(rs.mass * H2[:, inst.channel_index(ch)]))
         linear_only = pf is None or ch == pf[1] or _product_gain(inst) == 0.0
         lyap = row['variance']
-        if vq <= 1e-24 * rs.variance and linear_only and (
-            lyap is None or lyap <= 1e-24 * rs.variance
+        if (
+            vq <= 1e-24 * rs.variance
+            and linear_only
+            and (lyap is None or lyap <= 1e-24 * rs.variance)
         ):
             # a channel the roll does not reach (the compass at course 0 or 180: K1 = 0, or
             # sin(pi) of it; its gamma at 90 and 270), whose zero variance the theory gives
