@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = [ROOT / 'README.md', *sorted((ROOT / 'docs').glob('*.md'))]
+PAGES = [ROOT / 'README.md', ROOT / 'bags' / 'README.md', *sorted((ROOT / 'docs').glob('*.md'))]
 
 #: (page, first command) of every block that the test does not run, and why not.
 UNTESTED = {
@@ -61,6 +61,14 @@ UNTESTED = {
         "['/rivkin/*', '/roitenberg/*', '/estimator/*', '/diagnostics']\"",
     ),
     ('docs/live.md', 'ssh -N -L 8765:127.0.0.1:8765 ship'),
+    # Rewrites the sample bags that other tests read (tests/test_sample_bags.py regenerates
+    # one and compares it with the stored one).
+    ('bags/README.md', 'scripts/make_sample_bags.sh # all three, into bags/'),
+    # A ROS node playing in real time until the bag ends (tests/test_nodes_bag_player.py).
+    (
+        'bags/README.md',
+        'bag_player --ros-args -p bag_path:=bags/harmonic -p rate:=10.0 -p publish_clock:=true',
+    ),
     # Needs root and systemd, and installs a service on the machine.
     ('docs/operations.md', 'cp share/gyro_nodes/config/gyro_nodes.service /etc/systemd/system/'),
 }
