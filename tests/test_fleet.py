@@ -143,7 +143,7 @@ def _close(a, b):
 MEASURED = ('samples', 'rejected', 'restarts', 'mean', 'std', 'variance', 'ci95_variance_low',
             'ci95_variance_high', 'n_eff', 'theory_mean', 'theory_std', 'std_ratio',
             'theory_source', 'predicted_std', 'predicted_std_ci95_low',
-            'predicted_std_ci95_high', 'level', 'batches', 'batch_s')
+            'predicted_std_ci95_high', 'level', 'batches', 'batch_s', 'sampled_theory_std')
 
 
 @pytest.fixture(scope='module')
@@ -185,14 +185,15 @@ def test_table_equals_replay_and_identify_json(fleet, identified_run, tmp_path):
             assert row['ident_K'] == ident['K'] == 1
             assert _close(row['ident_variance'], ident['variance'])
         assert len(rep['summaries']) == 8
-        for row in mine.values():
-            # a std without an interval is marked beside it, and only such a std
+        for (_, model, channel), row in mine.items():
+            # a std without an interval is marked beside it, and so is a std of a channel
+            # the sampling does not resolve (replay's sampling_note), and only those
             short = row['std'] is not None and row['ci95_variance_low'] is None
-            assert (row['measured_note'] is not None) == short, row
-            if short:
-                assert row['measured_note'] == (
-                    'no 95% interval: record too short for this channel (needs 10 batches '
-                    f'of {row["batch_s"]:.0f} s, has {row["batches"]})')
+            note = rep['summaries'][f'{ns[1:]}/{model}/{channel}']['sampling_note']
+            want = ([f'no 95% interval: record too short for this channel (needs 10 batches '
+                     f'of {row["batch_s"]:.0f} s, has {row["batches"]})'] if short else [])
+            want += [note] if note else []
+            assert row['measured_note'] == ('; '.join(want) or None), row
         r0 = next(iter(mine.values()))
         assert r0['version'] == __version__ and len(r0['content_hash']) == 64
         assert json.loads(r0['params'])['identify'] is True
@@ -406,8 +407,16 @@ def test_recorded_statistics_are_the_last_published(fleet, tmp_path):
         # roll's theory std), which the estimator does not publish (nan for a declared roll)
         for k in (set(STAT_FIELDS) & set(MEASURED)) - set(PREDICTED_FIELDS):
             assert _close(row[k], summ[k]), (row['channel'], k)
+        # the fields the statistics topics do not carry come from /diagnostics, whose
+        # values are floats to 9 significant digits (msgs_util.diagnostics): 5e-9 relative
+        assert row['batches'] == summ['batches']
+        for k in ('batch_s', 'sampled_theory_std'):
+            if summ[k] is None or math.isnan(summ[k]):
+                assert row[k] is None, (row['channel'], k)
+            else:
+                assert math.isclose(row[k], summ[k], rel_tol=5e-9), (row['channel'], k)
         short = row['std'] is not None and row['ci95_variance_low'] is None
-        assert (row['measured_note'] is not None) == short
+        assert (row['measured_note'] is not None) == (short or bool(summ['sampling_note']))
     assert any(row['measured_note'] for row in res['rows'])
     bare = run_input(good, opts)
     assert not bare['ok'] and bare['rows'][0]['stage'] == 'recorded'

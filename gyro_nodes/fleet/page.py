@@ -18,6 +18,7 @@ import os
 import time
 
 from .. import __version__
+from ..core.simulate import SAMPLING_TOLERANCE
 from ..report.figures import fmt, png_bytes
 from .table import atomic_write
 
@@ -90,6 +91,15 @@ def ship_figure(ship, rows):
             xs, ys = zip(*pts)
             ax.plot(xs, ys, 'x', ms=5, color='C3', linestyle='none',
                     label='measured, no interval (too short)')
+        # where the roll's sampling does not resolve the channel, the theory of the sampled
+        # path is what the measured std estimates: drawn beside the prediction
+        pts = [(a, r['sampled_theory_std']) for a, r in zip(x, mine)
+               if r.get('sampled_theory_std') is not None and r.get('theory_std')
+               and abs(r['sampled_theory_std'] / r['theory_std'] - 1.0) > SAMPLING_TOLERANCE]
+        if pts:
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, 'D', ms=4, mfc='none', color='C2', linestyle='none',
+                    label='theory of the sampled path')
         pts = [(a, p[0], p[1], p[2]) for a, p in zip(x, pred) if p[0] is not None]
         if pts:
             xs, ys, ls, hs = zip(*pts)
@@ -99,8 +109,13 @@ def ship_figure(ship, rows):
         ax.tick_params(labelsize=7)
         for label in ax.get_xticklabels():
             label.set_rotation(20)
-    if channels:
-        axes[0].legend(fontsize=7)
+    # the legend once, and again on a panel with a mark the first panel does not have
+    shown = set()
+    for ax in axes[: len(channels)]:
+        labels = set(ax.get_legend_handles_labels()[1])
+        if labels - shown:
+            ax.legend(fontsize=6)
+            shown |= labels
     fig.suptitle(f'ship {ship}: std per input over time', fontsize=10)
     return fig
 

@@ -50,7 +50,7 @@ MEASURED_FIELDS = ('samples', 'rejected', 'restarts', 'mean', 'std', 'variance',
                    'ci95_variance_low', 'ci95_variance_high', 'n_eff', 'theory_mean',
                    'theory_std', 'std_ratio', 'theory_source', 'predicted_std',
                    'predicted_std_ci95_low', 'predicted_std_ci95_high', 'level', 'batches',
-                   'batch_s')
+                   'batch_s', 'sampled_theory_std')
 #: The identification's columns: ``ident_<key>`` of its document (``identify --json``) and
 #: ``ident_<key>`` of its prediction for the channel.
 IDENT_FIELDS = ('K', 'variance', 'n_used', 'duration_s')
@@ -73,16 +73,23 @@ def measured_note(row):
     A std without a 95% interval comes from a record too short for the channel: fewer than
     :data:`MIN_BATCHES` complete batches of its correlation time, so the number is not an
     estimate of the channel's std to compare with theory (on a 300 s record the compass's
-    deviation, of batches near 500 s, reads an order of magnitude below theory). The row says
-    so beside the number, in the words of the report page.
+    deviation, of batches of about 43 000 s, reads an order of magnitude below theory). The
+    row says so beside the number, in the words of the report page; and, where the replay
+    found the roll's sampling too slow for the channel (``sampling_note`` of its summary),
+    that too: the std then estimates the sampled path (``sampled_theory_std``), not the
+    theory.
     """
-    if row.get('std') is None or row.get('ci95_variance_low') is not None:
-        return None
-    b, b_s = row.get('batches'), row.get('batch_s')
-    if b_s is None:
-        return 'no 95% interval: not a random roll or no batch length'
-    return (f'no 95% interval: record too short for this channel (needs {MIN_BATCHES} '
-            f'batches of {b_s:.0f} s, has {int(b or 0)})')
+    notes = []
+    if row.get('std') is not None and row.get('ci95_variance_low') is None:
+        b, b_s = row.get('batches'), row.get('batch_s')
+        if b_s is None:
+            notes.append('no 95% interval: not a random roll or no batch length')
+        else:
+            notes.append(f'no 95% interval: record too short for this channel (needs '
+                         f'{MIN_BATCHES} batches of {b_s:.0f} s, has {int(b or 0)})')
+    if row.get('sampling_note'):
+        notes.append(row['sampling_note'])
+    return '; '.join(notes) or None
 
 
 def error_row(source, stage, kind, reason, base=None):
@@ -138,7 +145,8 @@ def _replayed(path, opts, scratch, report_to=None):
         d = {**d, **(result.theory or {}).get(name, {})}
         model = d['model']
         out[(_ship_of(d['instrument'], model), model, name.rsplit('/', 1)[1])] = {
-            k: _finite(d.get(k)) for k in MEASURED_FIELDS}
+            **{k: _finite(d.get(k)) for k in MEASURED_FIELDS},
+            'sampling_note': d.get('sampling_note') or None}
     params = {node: {'values': {k: _finite(v) for k, v in p['values'].items()},
                      'sources': p['sources'], 'changes': p['changes']}
               for node, p in result.params.items()}
@@ -156,11 +164,20 @@ def _recorded(path):
         raise ParameterError('INPUT', path, 'has no estimator statistics '
                              '(/estimator/<ns>/<model>/<channel>): use --replay or --identify')
     out = {}
-    for ch in data.channels.values():
+    for name, ch in data.channels.items():
         row = {}
         for k in MEASURED_FIELDS:
             v = ch.stats.get(k)
             row[k] = None if v is None or not v.size else _finite(float(v[-1]))
+        # what the statistics topics do not carry, from the channel's last /diagnostics
+        status = data.status.get(name) or {}
+        for k in ('batches', 'batch_s', 'sampled_theory_std'):
+            if row[k] is None and status.get(k):
+                try:
+                    row[k] = _finite(float(status[k]))
+                except ValueError:
+                    pass
+        row['sampling_note'] = status.get('sampling_note') or None
         for k in ('samples', 'rejected', 'restarts', 'level', 'batches'):
             if row[k] is not None:
                 row[k] = int(row[k])

@@ -107,6 +107,15 @@ def _verdict(ch, status, predicted):
         inside = bool(lo_s <= th <= hi_s)
         text = (f'theory {th:.4g} {unit} is {"inside" if inside else "OUTSIDE"} the 95% '
                 f'interval [{lo_s:.4g}, {hi_s:.4g}] {unit}')
+        s_th = _num((status or {}).get('sampled_theory_std'))
+        note = (status or {}).get('sampling_note')
+        if note and math.isfinite(s_th):
+            # the statistics estimate the sampled path: judged against its theory
+            inside = bool(lo_s <= s_th <= hi_s)
+            text = (f"{note}; the sampled path's theory {s_th:.4g} {unit} is "
+                    f'{"inside" if inside else "OUTSIDE"} the 95% interval [{lo_s:.4g}, '
+                    f'{hi_s:.4g}] {unit} (the theory {th:.4g} {unit} is not a number to '
+                    'compare here)')
     tm = ch.last('theory_mean')
     if math.isfinite(tm) and tm != 0.0 and math.isfinite(n) and n > 0:
         m = ch.last('mean')
