@@ -2,7 +2,8 @@
 
 One figure a ship: one panel a channel (``<model>/<channel>``), on the time axis the
 inputs' start times (UTC; a CSV record without absolute times by its order), the measured
-std (recorded or replayed) with its 95% interval, and the predicted std: the
+std (recorded or replayed) with its 95% interval (a std without one, from a record too short
+for the channel, drawn as a cross: not a number to compare), and the predicted std: the
 identification's (``--identify``, with its interval) where there is one, else the replay's
 theory. Then the error rows with their reasons, and the table of the ok rows. The figures
 are drawn on matplotlib's Agg canvas as the report's are
@@ -17,6 +18,7 @@ import os
 import time
 
 from .. import __version__
+from ..core.simulate import SAMPLING_TOLERANCE
 from ..report.figures import fmt, png_bytes
 from .table import atomic_write
 
@@ -76,11 +78,28 @@ def ship_figure(ship, rows):
         hi = [None if r['ci95_variance_high'] is None else math.sqrt(r['ci95_variance_high'])
               for r in mine]
         pred = [_predicted(r) for r in mine]
-        pts = [(a, v, b, c) for a, v, b, c in zip(x, meas, lo, hi) if v is not None]
+        pts = [(a, v, b, c) for a, v, b, c in zip(x, meas, lo, hi)
+               if v is not None and b is not None]
         if pts:
             xs, ys, ls, hs = zip(*pts)
             ax.errorbar(xs, ys, yerr=_bars(ys, ls, hs), fmt='o', ms=4, capsize=2,
-                        label='measured std')
+                        color='C0', label='measured std')
+        # a std without an interval (record too short for the channel): marked, not a point
+        # to compare with the prediction (the table's measured_note says why)
+        pts = [(a, v) for a, v, b in zip(x, meas, lo) if v is not None and b is None]
+        if pts:
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, 'x', ms=5, color='C3', linestyle='none',
+                    label='measured, no interval (too short)')
+        # where the roll's sampling does not resolve the channel, the theory of the sampled
+        # path is what the measured std estimates: drawn beside the prediction
+        pts = [(a, r['sampled_theory_std']) for a, r in zip(x, mine)
+               if r.get('sampled_theory_std') is not None and r.get('theory_std')
+               and abs(r['sampled_theory_std'] / r['theory_std'] - 1.0) > SAMPLING_TOLERANCE]
+        if pts:
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, 'D', ms=4, mfc='none', color='C2', linestyle='none',
+                    label='theory of the sampled path')
         pts = [(a, p[0], p[1], p[2]) for a, p in zip(x, pred) if p[0] is not None]
         if pts:
             xs, ys, ls, hs = zip(*pts)
@@ -90,8 +109,13 @@ def ship_figure(ship, rows):
         ax.tick_params(labelsize=7)
         for label in ax.get_xticklabels():
             label.set_rotation(20)
-    if channels:
-        axes[0].legend(fontsize=7)
+    # the legend once, and again on a panel with a mark the first panel does not have
+    shown = set()
+    for ax in axes[: len(channels)]:
+        labels = set(ax.get_legend_handles_labels()[1])
+        if labels - shown:
+            ax.legend(fontsize=6)
+            shown |= labels
     fig.suptitle(f'ship {ship}: std per input over time', fontsize=10)
     return fig
 
@@ -146,7 +170,8 @@ def write_index(out_dir, rows):
     parts.append('<h2>Rows</h2>')
     parts.append(_table_html(ok, ['input', 'ship', 'model', 'channel', 'span_s', 'samples',
                                   'std', 'theory_std', 'predicted_std', 'ident_K',
-                                  'ident_predicted_std', 'theory_source']))
+                                  'ident_predicted_std', 'theory_source',
+                                  'measured_note']))
     parts.append('</body></html>')
     path = os.path.join(out_dir, 'index.html')
     atomic_write(path, lambda f: f.write('\n'.join(parts)), mode='w')
