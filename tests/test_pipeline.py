@@ -166,6 +166,83 @@ def test_mixed_rate_only_samples_switch_the_base():
     np.testing.assert_array_equal(y1, y2)
 
 
+@pytest.mark.numerics
+@pytest.mark.parametrize('model', ['gyrostabilizer', 'gyrocompass', 'gyrotachometer'])
+@pytest.mark.parametrize('with_roll', [True, False], ids=['roll_params', 'stamps'])
+def test_a_rate_not_provided_is_derived_alike_in_blocks_and_samples(model, with_roll):
+    """Angles without their rate (REP-145), with a gap, a lost sample, a non-finite angle,
+    a duplicate and an out-of-order stamp, and a stretch where the rate is provided: every
+    block cut gives the outputs of the samples one by one, bit for bit, with the same
+    counts; each run starts with three priming samples."""
+    dt = 0.02
+    roll, t, a, r = _roll_samples('angle', 3000, dt, seed=4)
+    t, a, _ = _corrupt(t, a, r, int(dt * 1e9))
+    unknown = np.ones(t.size, dtype=bool)
+    unknown[1500:1700] = False                      # a while with the rate provided
+    r_in = np.where(unknown, math.nan, r)
+    inst = make_instrument(model)
+    pipes = [InstrumentPipeline(inst, 0.5) for _ in range(4)]
+    if with_roll:
+        for p in pipes:
+            p.set_roll(roll, dt)
+    out = []
+    for i in range(t.size):
+        angle = float(a[i])
+        pipes[0].process_sample(int(t[i]), angle, float(r_in[i]),
+                                lambda t_ns, tag, y: out.append((tag, y)), i,
+                                rate_given=not unknown[i])
+    i1 = np.array([o[0] for o in out], dtype=np.int64)
+    y1 = np.array([o[1] for o in out])
+    for pipe, size in zip(pipes[1:], (700, 97, 1)):
+        idx, ys = [], []
+        for s0 in range(0, t.size, size):
+            sl = slice(s0, s0 + size)
+            k, y = pipe.process_block(t[sl], r_in[sl], a[sl], None, unknown[sl])
+            idx.append(k + s0)
+            ys.append(y)
+        assert pipe.counts == pipes[0].counts, size
+        np.testing.assert_array_equal(np.concatenate(idx), i1)
+        np.testing.assert_array_equal(np.concatenate(ys), y1)           # bitwise
+    c = pipes[0].counts
+    # restarts + 1 runs (the start, the gap, the lost samples, the switch to the provided
+    # rate and back), of which one has its rate provided: the others start with 3 priming
+    # samples each; every output but the 200 with a provided rate has a derived one
+    assert c['restarts'] == 7 and c['priming'] == 3 * c['restarts']
+    assert c['rate_derived'] == c['processed'] - 200
+    assert c['processed'] + c['priming'] + c['nonfinite'] + 3 == c['received'] == 3000
+
+
+@pytest.mark.numerics
+def test_the_derived_rate_is_the_slope_of_the_lagrange_cubic():
+    """On a sinusoid, the derived rate's relative error is (w dt)^3 / 4 to leading order
+    (the one-sided four-point derivative); the outputs follow the ones driven by the true
+    rate within what that error moves them."""
+    from gyro_nodes.pipeline.instrument import _derived_rate
+
+    w, dt = 0.63, 0.1                                  # a 10 s roll at 10 Hz: w dt = 0.063
+    k = np.arange(200)
+    a = np.sin(w * dt * k)
+    est = _derived_rate(a[3:], a[2:-1], a[1:-2], a[:-3], dt)
+    true = w * np.cos(w * dt * k[3:])
+    amp = np.max(np.abs(est - true)) / w
+    assert amp == pytest.approx((w * dt) ** 3 / 4, rel=0.05)
+    # the instrument under the roll's angles alone, against the same angles with their rate
+    roll, t, ang, rate = _roll_samples('angle', 4000, 0.01, seed=8)
+    inst = make_instrument('gyrostabilizer')
+    given, derived = InstrumentPipeline(inst), InstrumentPipeline(inst)
+    for p in (given, derived):
+        p.set_roll(roll, 0.01)
+    i1, y1 = given.process_block(t, rate, ang)
+    i2, y2 = derived.process_block(t, np.full(t.size, math.nan), ang, None,
+                                   np.ones(t.size, dtype=bool))
+    np.testing.assert_array_equal(i2, i1[3:])
+    # at 100 Hz (w dt <= 0.01 over the roll's band) the rate's error is ~1e-7 relative:
+    # the channel's std agrees to 1e-3 once the start-up transient (the first 10 s) is over
+    ref, got = y1[3:][1000:], y2[1000:]
+    assert np.std(got, axis=0) == pytest.approx(np.std(ref, axis=0), rel=1e-3)
+    assert derived.counts['rate_derived'] == 3997 and derived.counts['priming'] == 3
+
+
 def test_angle_driven_model_under_rate_roll_is_unsupported():
     roll, t, a, r = _roll_samples('rate', 50, 0.02, seed=1)
     pipe = InstrumentPipeline(make_instrument('gyrostabilizer'))

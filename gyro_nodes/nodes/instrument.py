@@ -382,11 +382,11 @@ class InstrumentNode(Node):
         self._last_ns = t_ns
         counts = self._pipe.counts
         processed = counts['processed']
-        if d[_RCOV0] == -1.0 or d[self._rate_var_index] == math.inf:
-            rate = math.nan  # REP-145: not provided, or not measured on this axis
-        else:
-            rate = d[self._rate_index]
-        self._pipe.process_sample(t_ns, angle, rate, self._emit, frame)
+        given = not (d[_RCOV0] == -1.0 or d[self._rate_var_index] == math.inf)
+        # REP-145: not provided, or not measured on this axis (with an angle, the pipeline
+        # derives it from the angles)
+        rate = d[self._rate_index] if given else math.nan
+        self._pipe.process_sample(t_ns, angle, rate, self._emit, frame, rate_given=given)
         if counts['processed'] == processed:
             self._note_rejection(t_ns)
 

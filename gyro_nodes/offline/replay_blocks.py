@@ -38,6 +38,14 @@ def _rows(payloads):
     return [bytes(p) for p in payloads]
 
 
+def axis_number(axis):
+    """0, 1, 2 of ``'x'``, ``'y'``, ``'z'``."""
+    # msgs_util (0.4 s): loaded when a bag is read or written
+    from msgs_util.convert import axis_index
+
+    return axis_index(axis)
+
+
 def axis_of(values):
     # msgs_util (0.4 s): loaded when a bag is read or written
     from msgs_util.convert import axis_index
@@ -50,7 +58,7 @@ def axis_of(values):
     return axis
 
 
-def _instrument_block(ship, model, t, roll_of, rate_only):
+def _instrument_block(ship, model, t, roll_of, rate_only, rate_unknown):
     """Run one instrument on a block of roll, its recorded changes applied after their
     samples (``after_ns``); returns ``(index, outputs)`` as ``process_block``."""
     pipe = ship.instruments[model]
@@ -61,8 +69,10 @@ def _instrument_block(ship, model, t, roll_of, rate_only):
         if changes:
             k = i + int(np.searchsorted(t[i:], changes[0][0], 'right'))
         if k > i:
-            angle, rate = roll_of(ship.axes[model])
-            idx, Y = pipe.process_block(t[i:k], rate[i:k], angle[i:k], rate_only[i:k])
+            axis = ship.axes[model]
+            angle, rate = roll_of(axis)
+            idx, Y = pipe.process_block(t[i:k], rate[i:k], angle[i:k], rate_only[i:k],
+                                        rate_unknown(axis)[i:k])
             parts.append((idx + i, Y))
         i = k
         if i >= n:
@@ -124,13 +134,23 @@ def flush_blocks(ships, estimator, output, state, period_ns, copy_input, decode,
             return rolls[ax][1:]
 
         t = batch.stamp_ns
-        rate = roll_of(next(iter(ship.axes.values()), 'x'))[1]
+        angle, rate = roll_of(next(iter(ship.axes.values()), 'x'))
         rate_only = batch.orientation_covariance[:, 0] == -1.0
+        unknown = {}
+
+        def rate_unknown(ax, batch=batch, unknown=unknown):
+            # REP-145: the rate not provided, or that axis's not measured (its variance
+            # inf); with an angle, the instrument derives it (pipeline/instrument.py)
+            if ax not in unknown:
+                cov = batch.angular_velocity_covariance
+                unknown[ax] = (cov[:, 0] == -1.0) | (cov[:, 4 * axis_number(ax)] == np.inf)
+            return unknown[ax]
+
         frames = _frames(payloads)
         if copy_input:
             output.add(ship.imu_topic, log_t, _rows(payloads))
         for model, pipe in ship.instruments.items():
-            idx, Y = _instrument_block(ship, model, t, roll_of, rate_only)
+            idx, Y = _instrument_block(ship, model, t, roll_of, rate_only, rate_unknown)
             if not idx.size:
                 continue
             t_out = t[idx]
@@ -138,7 +158,8 @@ def flush_blocks(ships, estimator, output, state, period_ns, copy_input, decode,
             topic = f'{ship.ns}/{model}/output'
             for frame, sel in _frame_runs(frames, idx):
                 output.add(topic, t_out[sel], encode(t_out[sel], pipe.channels, Y[sel], frame))
-        ts = t[np.isfinite(rate)] if t.size else t
+        # the roll's time: its samples with a rate, or an angle (whose rate is derived)
+        ts = t[np.isfinite(rate) | np.isfinite(angle)] if t.size else t
         if ts.size:
             lo, hi = int(ts.min()), int(ts.max())
             state['first_t'] = lo if state['first_t'] is None else min(state['first_t'], lo)

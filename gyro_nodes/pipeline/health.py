@@ -97,6 +97,9 @@ class InputHealth:
                 text = 'rejections rising: ' + ', '.join(f'{k} +{n}' for k, n in rising.items())
         if level != _STALE and rejected:
             text += f'; {rejected} rejected so far (last: {self.last_reason})'
+        if level != _STALE and c['rate_derived']:
+            text += (f'; the rate of {c["rate_derived"]} derived from the angle (not in the '
+                     'input)')
         return self.name, level, text, self.hardware_id, values
 
 

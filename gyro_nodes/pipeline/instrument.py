@@ -7,6 +7,18 @@ A sample at a time (``process_sample``, what the node calls per message) or a bl
 time (``process_block``, what the replay calls), with the same decisions and counts; the
 outputs of a block are bitwise those of its samples one by one (the compiled pass,
 :class:`~gyro_nodes.core.kernel.CompiledPass`, does not depend on how its input is cut).
+
+**A roll without its rate.** A motion sensor that sends only attitudes (a Seapath's
+``$PSXN,23`` without ``$PSXN,24``, a gyrocompass's ``$HEHDT``) gives an angle whose rate is
+not provided (REP-145: ``angular_velocity_covariance[0] = -1``). The instruments need the
+rate (the Hermite reconstruction between samples, and the channels that respond to it), so
+the pipeline derives it, causally and the same way in both paths: at each sample the
+derivative of the cubic through the last four angles of the run,
+``(11 a_k - 18 a_(k-1) + 9 a_(k-2) - 2 a_(k-3)) / (6 dt)``, the slope at the newest point of
+the curve that the Lagrange reconstruction interpolates (its error ``(w dt)^3 / 4`` relative
+at the angular frequency ``w``: 3e-5 for a 10 s roll at 10 Hz, 3 % at 2 Hz). The first three
+samples of each run only start it (``priming``); every output made so is counted
+(``rate_derived``) and the node's status says so.
 """
 
 import math
@@ -24,7 +36,18 @@ _GAP = REASONS.index('gap')
 
 #: Counters of :class:`InstrumentPipeline` (and of the instrument node).
 INSTRUMENT_COUNTS = ('received', 'processed', 'nonfinite', 'out_of_order', 'duplicate', 'gap',
-                     'missed', 'unsupported', 'malformed', 'restarts', 'bad_roll_params')
+                     'missed', 'unsupported', 'malformed', 'restarts', 'bad_roll_params',
+                     'rate_derived', 'priming')
+
+#: Angles a derived rate needs before the sample (module notes).
+_PRIMING = 3
+
+
+def _derived_rate(a0, a1, a2, a3, dt):
+    """The slope at ``a0`` of the cubic through ``a3, a2, a1, a0`` (oldest first) at step
+    ``dt``; scalars or arrays alike, the same operations in the same order (bitwise the same
+    in both paths)."""
+    return (11.0 * a0 - 18.0 * a1 + 9.0 * a2 - 2.0 * a3) / (6.0 * dt)
 
 
 def _nolog(level, text, throttle=False):
@@ -77,6 +100,7 @@ class InstrumentPipeline:
         self.dt_s = None
         self.unsupported_reason = None
         self._first = None         # (t_ns, angle, rate, tag) waiting for a second stamp
+        self._hist = []            # the run's last angles, for a derived rate (oldest first)
         self._forget_simulators()
         self._gate = None
         self._max_gap_s = None
@@ -165,14 +189,17 @@ class InstrumentPipeline:
         key = (base, self.dt_s)
         if self._sim is not None and self._sim_key == key:
             return self._sim
+        self._hist = []            # a run starts: a derived rate starts again
         sim = self._built.get(key)
         if sim is not None:
             sim.reset()
             self._sim = sim
         else:
-            roll = self.roll if self.roll is not None and base_of(self.roll) == base else None
+            sim_base = 'angle' if base == 'derived' else base
+            roll = self.roll if self.roll is not None and base_of(self.roll) == sim_base else None
             try:
-                self._sim = SampledSimulation(self.instrument, self.dt_s, base=base, roll=roll)
+                self._sim = SampledSimulation(self.instrument, self.dt_s, base=sim_base,
+                                              roll=roll)
             except (ParameterError, InfiniteVarianceError) as e:
                 self._sim = None
                 self.unsupported_reason = str(e)
@@ -189,7 +216,7 @@ class InstrumentPipeline:
         self.counts['received'] += 1
         self.counts['malformed'] += 1
 
-    def process_sample(self, t_ns, angle, rate, emit, tag=None):
+    def process_sample(self, t_ns, angle, rate, emit, tag=None, rate_given=True):
         """Process one roll sample; ``emit(t_ns, tag, outputs)`` for every output.
 
         Parameters
@@ -206,29 +233,33 @@ class InstrumentPipeline:
             give the step.
         tag : object, optional
             Handed back to ``emit`` (the node passes the frame id).
+        rate_given : bool, optional
+            False where the input does not provide the rate (REP-145): with an angle, the
+            rate is derived from the angles (module notes) and ``rate`` is ignored.
         """
         self.counts['received'] += 1
-        values = (rate,) if angle is None else (angle, rate)
+        derived = angle is not None and not rate_given
+        values = (rate,) if angle is None else (angle,) if derived else (angle, rate)
         if self.dt_s is None:
-            self._step_from_stamps(t_ns, angle, rate, tag, values, emit)
+            self._step_from_stamps(t_ns, angle, rate, tag, values, emit, derived)
             return
-        self._sample(t_ns, angle, rate, tag, values, emit)
+        self._sample(t_ns, angle, rate, tag, values, emit, derived)
 
-    def _step_from_stamps(self, t_ns, angle, rate, tag, values, emit):
+    def _step_from_stamps(self, t_ns, angle, rate, tag, values, emit, derived):
         """No roll/params yet: the step is the first step between finite samples."""
         if not all(map(math.isfinite, values)):
             self.counts['nonfinite'] += 1
             return
         if self._first is None or t_ns <= self._first[0]:
-            self._first = (t_ns, angle, rate, tag, values)
+            self._first = (t_ns, angle, rate, tag, values, derived)
             return
         first, self._first = self._first, None
         self._set_dt((t_ns - first[0]) * 1e-9)
         self.log('warning', f'no roll/params: sample step {self.dt_s} s from the stamps', False)
-        self._sample(first[0], first[1], first[2], first[3], first[4], emit)
-        self._sample(t_ns, angle, rate, tag, values, emit)
+        self._sample(*first[:5], emit, first[5])
+        self._sample(t_ns, angle, rate, tag, values, emit, derived)
 
-    def _sample(self, t_ns, angle, rate, tag, values, emit):
+    def _sample(self, t_ns, angle, rate, tag, values, emit, derived=False):
         counts = self.counts
         gate = self._gate
         missed = gate.missed
@@ -242,11 +273,21 @@ class InstrumentPipeline:
         if gate.missed != missed:
             counts['missed'] = gate.missed
             self._sim = None                # the step was not the nominal one
-        sim = self._simulator('rate' if angle is None else 'angle')
+        sim = self._simulator('rate' if angle is None else 'derived' if derived else 'angle')
         if sim is None:
             counts['unsupported'] += 1
             self.log('error', f'cannot simulate: {self.unsupported_reason}', True)
             return
+        if derived:
+            hist = self._hist
+            if len(hist) < _PRIMING:
+                hist.append(angle)
+                counts['priming'] += 1
+                return
+            rate = _derived_rate(angle, hist[2], hist[1], hist[0], self.dt_s)
+            del hist[0]
+            hist.append(angle)
+            counts['rate_derived'] += 1
         if angle is None:
             y = sim.process((rate,))[0]
         else:
@@ -259,7 +300,7 @@ class InstrumentPipeline:
                  True)
 
     # -- a block of samples -------------------------------------------------------------
-    def process_block(self, t_ns, rate, angle=None, rate_only=None):
+    def process_block(self, t_ns, rate, angle=None, rate_only=None, rate_unknown=None):
         """Process a block of roll samples, as :meth:`process_sample` on each in turn.
 
         Parameters
@@ -272,6 +313,9 @@ class InstrumentPipeline:
         rate_only : ndarray (N,) of bool, optional
             The samples without an angle (REP-145 flag ``orientation_covariance[0] = -1``);
             default all False when ``angle`` is given.
+        rate_unknown : ndarray (N,) of bool, optional
+            The samples whose rate the input does not provide (``rate_given=False`` of
+            :meth:`process_sample`); default all False.
 
         Returns
         -------
@@ -299,6 +343,12 @@ class InstrumentPipeline:
                     else np.asarray(rate_only, dtype=bool).reshape(-1))
             if only.size != N:
                 raise ValueError(f'rate_only should be ({N},), got {np.shape(rate_only)}')
+        unknown = (np.zeros(N, dtype=bool) if rate_unknown is None
+                   else np.asarray(rate_unknown, dtype=bool).reshape(-1))
+        if unknown.size != N:
+            raise ValueError(f'rate_unknown should be ({N},), got {np.shape(rate_unknown)}')
+        # the base of each sample: 0 angle and rate, 1 rate alone, 2 angle, rate derived
+        code = np.where(only, 1, np.where(unknown, 2, 0))
         p = len(self.channels)
         index, blocks = [], []
         single = []
@@ -309,15 +359,15 @@ class InstrumentPipeline:
         i = 0
         while self.dt_s is None and i < N:     # the step from the first stamps
             self.process_sample(int(t[i]), None if only[i] else float(a[i]), float(r[i]),
-                                collect, i)
+                                collect, i, rate_given=not unknown[i])
             i += 1
         if single:
             index.append(np.array([s[0] for s in single], dtype=np.int64))
             blocks.append(np.array([s[1] for s in single], dtype=float).reshape(-1, p))
         while i < N:
-            change = np.flatnonzero(only[i:] != only[i])
+            change = np.flatnonzero(code[i:] != code[i])
             j = N if change.size == 0 else i + int(change[0])
-            k, y = self._run(t[i:j], a[i:j], r[i:j], 'rate' if only[i] else 'angle')
+            k, y = self._run(t[i:j], a[i:j], r[i:j], ('angle', 'rate', 'derived')[code[i]])
             index.append(k + i)
             blocks.append(y)
             i = j
@@ -331,7 +381,7 @@ class InstrumentPipeline:
         n = t.size
         p = len(self.channels)
         counts['received'] += n
-        values = r if base == 'rate' else np.column_stack([a, r])
+        values = r if base == 'rate' else a if base == 'derived' else np.column_stack([a, r])
         gate = self._gate
         missed0 = gate.missed
         ok, codes, lost = gate.check_block(t, values, return_lost=True)
@@ -367,7 +417,12 @@ class InstrumentPipeline:
                 counts['unsupported'] += seg.size
                 self.log('error', f'cannot simulate: {self.unsupported_reason}', True)
                 continue
-            y = sim.process(r[seg]) if base == 'rate' else sim.process(a[seg], r[seg])
+            if base == 'derived':
+                seg, y = self._derived_run(sim, a[seg], seg)
+                if not seg.size:
+                    continue
+            else:
+                y = sim.process(r[seg]) if base == 'rate' else sim.process(a[seg], r[seg])
             counts['processed'] += seg.size
             out_idx.append(seg)
             out_y.append(y)
@@ -376,3 +431,20 @@ class InstrumentPipeline:
         if not out_idx:
             return np.zeros(0, dtype=np.int64), np.zeros((0, p))
         return np.concatenate(out_idx), np.concatenate(out_y)
+
+    def _derived_run(self, sim, a, seg):
+        """A run of angles without their rate (module notes): the samples after the
+        priming ones, with the rate derived as :meth:`process_sample` derives it; returns
+        ``(seg of the outputs, outputs)``."""
+        h = len(self._hist)
+        ext = np.concatenate([np.asarray(self._hist, dtype=float), a])
+        first = max(_PRIMING - h, 0)            # the first sample of ``a`` with a rate
+        self.counts['priming'] += min(first, a.size)
+        self._hist = ext[-_PRIMING:].tolist()
+        if a.size <= first:
+            return seg[:0], None
+        n = ext.size
+        rate = _derived_rate(ext[_PRIMING:], ext[_PRIMING - 1:n - 1], ext[_PRIMING - 2:n - 2],
+                             ext[: n - _PRIMING], self.dt_s)[first + h - _PRIMING:]
+        self.counts['rate_derived'] += a.size - first
+        return seg[first:], sim.process(a[first:], rate)
