@@ -163,6 +163,12 @@ def test_rate_not_provided_is_an_angle_only_record(tmp_path, capsys):
         'gyrocompass',
     }
     assert all(r['theory_source'] == 'identified' for r in doc['summaries'].values())
+    # the instruments derive the rate (pipeline/instrument.py): every sample but the three
+    # that start it reaches the statistics
+    for name, counts in doc['instruments'].items():
+        assert (counts['priming'], counts['rate_derived']) == (3, 1497), name
+        assert counts['processed'] == 1497 and counts['nonfinite'] == 0, name
+    assert all(r['samples'] == 1497 for r in doc['summaries'].values())
     assert main(['report', str(bag), '--out', str(tmp_path / 'rep'), '--json']) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep['kind'] == 'roll'
@@ -203,6 +209,12 @@ def test_shared_logs_identify_the_same_from_the_file_and_the_bag(tmp_path, capsy
     for model, chans in a['predicted'].items():
         for ch, p in chans.items():
             assert b['predicted'][model][ch]['std'] == pytest.approx(p['std'], rel=1e-9)
+    # the Seapath sent no PSXN,24: the replay's instruments derive the rate from the
+    # angles and every sample but the first three of the 625 is in the statistics
+    assert main(['replay', str(bag), '--out', str(tmp_path / 'rep'), '--json']) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep['roll_messages'] == 625 and rep['roll_s'] > 600
+    assert all(r['samples'] == 622 for r in rep['summaries'].values())
     # the bag has the gyrocompass and the INS heading: identify adds its measured error
     assert 'gyrocompass' not in a
     assert b['gyrocompass']['latency_s'] == pytest.approx(1.17, abs=0.01)
