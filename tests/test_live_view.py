@@ -16,6 +16,7 @@ Cost: about 10 s of wall time for the module, most of it node start-up and the
 estimator's first statistics.
 """
 
+import contextlib
 import json
 import math
 import queue
@@ -63,6 +64,16 @@ class Client:
         self.proc.stdin.write(json.dumps(cmd) + '\n')
         self.proc.stdin.flush()
 
+    def drain(self):
+        """The events that came since the last look, added to :attr:`seen` (no waiting)."""
+        new = []
+        while True:
+            try:
+                new.append(self.events.get_nowait())
+            except queue.Empty:
+                self.seen += new
+                return new
+
     def wait(self, predicate, timeout_s=TIMEOUT):
         """Read events until ``predicate(event)``; returns that event (fails on timeout)."""
         end = time.monotonic() + timeout_s
@@ -105,11 +116,49 @@ class Client:
         self.proc.stderr.close()
 
 
-@pytest.fixture
-def graph(ros_context, events_executor, unique_topic):
-    """The small suite and a live_view serving its namespace and /diagnostics."""
-    from rclpy.parameter import Parameter
+@contextlib.contextmanager
+def spinning(executor):
+    """Spin ``executor`` on a thread; yields ``on_executor(fn)``, which runs ``fn()`` on
+    that thread between two slices of spinning and returns its result."""
     from rclpy.task import Future
+
+    stop = threading.Event()
+    calls = queue.Queue()
+
+    def spin():
+        # in slices, so that the thread ends before the executor is shut down (shutting
+        # an EventsExecutor down while another thread spins it hangs); between slices it
+        # runs the test's changes of the graph, never while a callback runs
+        never = Future()
+        while not stop.is_set():
+            while not calls.empty():
+                fn, done = calls.get()
+                done.append(fn())
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
+
+    def on_executor(fn):
+        done = []
+        calls.put((fn, done))
+        end = time.monotonic() + TIMEOUT
+        while not done:
+            assert time.monotonic() < end and spinner.is_alive(), 'the executor stopped'
+            time.sleep(0.02)
+        return done[0]
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        yield on_executor
+    finally:
+        stop.set()
+        spinner.join(timeout=10)
+
+
+@pytest.fixture
+def graph(request, ros_context, events_executor, unique_topic):
+    """The small suite and a live_view serving its namespace and /diagnostics (further
+    live_view parameters: the test's indirect parameter, a dict)."""
+    from rclpy.parameter import Parameter
 
     from gyro_nodes.nodes.live_view import LiveViewNode
     from gyro_nodes.nodes.suite import NodeSpec, build_suite
@@ -143,45 +192,19 @@ def graph(ros_context, events_executor, unique_topic):
             Parameter('port', value=0),
             Parameter('allowed_topics', value=[f'{ns}/*', '/diagnostics']),
             Parameter('discover_s', value=0.2),
+            *[Parameter(k, value=v) for k, v in getattr(request, 'param', {}).items()],
         ],
     )
     for n in [*nodes, live]:
         events_executor.add_node(n)
-    stop = threading.Event()
-    calls = queue.Queue()
-
-    def spin():
-        # in slices, so that the thread ends before the executor is shut down (shutting
-        # an EventsExecutor down while another thread spins it hangs); between slices it
-        # runs the test's changes of the graph, never while a callback runs
-        never = Future()
-        while not stop.is_set():
-            while not calls.empty():
-                fn, done = calls.get()
-                done.append(fn())
-            events_executor.spin_until_future_complete(never, timeout_sec=0.1)
-
-    def on_executor(fn):
-        """Run ``fn()`` on the spinning thread between two slices; returns its result."""
-        done = []
-        calls.put((fn, done))
-        end = time.monotonic() + TIMEOUT
-        while not done:
-            assert time.monotonic() < end and spinner.is_alive(), 'the executor stopped'
-            time.sleep(0.02)
-        return done[0]
-
-    spinner = threading.Thread(target=spin, daemon=True)
-    spinner.start()
-    yield {
-        'ns': ns,
-        'live': live,
-        'nodes': nodes,
-        'executor': events_executor,
-        'on_executor': on_executor,
-    }
-    stop.set()
-    spinner.join(timeout=10)
+    with spinning(events_executor) as on_executor:
+        yield {
+            'ns': ns,
+            'live': live,
+            'nodes': nodes,
+            'executor': events_executor,
+            'on_executor': on_executor,
+        }
 
 
 def _js_number(x):
@@ -338,6 +361,53 @@ def test_client_publish_refused(graph):
         assert live.counts['client_published'] == 0
         node = graph['nodes'][0]
         assert node.count_publishers(f'{ns}/from_client') == 0
+    finally:
+        client.close()
+
+
+@pytest.mark.parametrize('graph', [{'allow_client_publish': True}], indirect=True)
+def test_client_publish_allowed(graph):
+    """With allow_client_publish a client channel (cdr, a known schemaName) gets a ROS
+    publisher and its messages arrive in the graph as the bytes the client sent, in order;
+    an unknown schemaName is refused (counted), and publishes nothing."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64
+
+    ns, live, on_executor = graph['ns'], graph['live'], graph['on_executor']
+    topic, unknown = f'{ns}/from_client', f'{ns}/unknown_type'
+    helper = graph['nodes'][0]
+    got = []
+    sub = on_executor(
+        lambda: helper.create_subscription(Float64, topic, got.append, 100, raw=True)
+    )
+    client = Client(live.port)
+    try:
+        assert client.wait(lambda e: e['ev'] == 'serverInfo')['capabilities'] == ['clientPublish']
+        client.send(op='advertise', topic=unknown, schemaName='no_such_pkg/msg/Nothing')
+        client.send(op='advertise', topic=topic, schemaName='std_msgs/msg/Float64')
+        end = time.monotonic() + TIMEOUT
+        # the publisher is the node's (made on its executor from the client's advertise);
+        # the messages are sent once it has matched the test's subscription
+        while not any(p.get_subscription_count() for p in list(live._client_pubs.values())):
+            assert time.monotonic() < end, live.counts
+            time.sleep(0.05)
+        assert live.counts['client_refused'] == 1  # the unknown type
+        assert helper.count_publishers(unknown) == 0
+        sent = [serialize_message(Float64(data=x)) for x in (0.5, -1.25, 3.0e8, math.pi, 0.0)]
+        for data in sent:
+            client.send(op='send', topic=topic, hex=data.hex())
+        while len(got) < len(sent):
+            assert time.monotonic() < end, (got, live.counts)
+            time.sleep(0.05)
+        client.send(op='send', topic=unknown)  # on a refused channel: not published
+        client.wait(lambda e: e['ev'] == 'done' and e['op'] == 'send')
+        end = time.monotonic() + 1.0
+        while live.counts['client_refused'] < 2:
+            assert time.monotonic() < end, live.counts
+            time.sleep(0.05)
+        assert got == sent
+        assert live.counts['client_published'] == len(sent)
+        on_executor(lambda: helper.destroy_subscription(sub))
     finally:
         client.close()
 

@@ -4,11 +4,15 @@
 //
 // Usage: node live_client.mjs URL SUBPROTOCOL   (NODE_PATH: the installed packages)
 // stdin, one JSON command a line: {"op": "subscribe"|"unsubscribe", "topic": T},
-//   {"op": "advertise", "topic": T, "schemaName": S}, {"op": "send", "topic": T},
-//   {"op": "close"}.
+//   {"op": "advertise", "topic": T, "schemaName": S}, {"op": "send", "topic": T, "hex": H}
+//   (H: the message's bytes; default 8 bytes of a CDR header and four zeros),
+//   {"op": "pause"} (stop reading the socket: what the server sends stays in the TCP
+//   buffers, then in its own queue for this client), {"op": "close"}, {"op": "exit"}
+//   (end at once, without the closing handshake).
 // stdout, one JSON event a line: open, serverInfo, advertise (channels), unadvertise
 //   (topics), message (topic, timestamp as a string of ns, hex of the bytes, decoded
-//   value), status, error, close (code).
+//   value), time (timestamp as a string of ns), status, error, close (code); done (op)
+//   after each command.
 import { createInterface } from 'node:readline';
 import { createRequire } from 'node:module';
 
@@ -55,6 +59,7 @@ client.on('unadvertise', (ids) => {
   for (const id of ids) { byTopic.delete(channels.get(id)?.topic); channels.delete(id); }
   emit({ ev: 'unadvertise', topics });
 });
+client.on('time', ({ timestamp }) => emit({ ev: 'time', timestamp: timestamp.toString() }));
 client.on('message', ({ subscriptionId, timestamp, data }) => {
   const channel = channels.get(subscriptions.get(subscriptionId));
   if (channel === undefined) return;
@@ -76,9 +81,16 @@ lines.on('line', (line) => {
     clientChannels.set(cmd.topic, client.advertise({ topic: cmd.topic, encoding: 'cdr',
       schemaName: cmd.schemaName }));
   } else if (cmd.op === 'send') {
-    client.sendMessage(clientChannels.get(cmd.topic), new Uint8Array([0, 1, 0, 0, 0, 0, 0, 0]));
+    const bytes = cmd.hex === undefined ? new Uint8Array([0, 1, 0, 0, 0, 0, 0, 0])
+      : new Uint8Array(Buffer.from(cmd.hex, 'hex'));
+    client.sendMessage(clientChannels.get(cmd.topic), bytes);
+  } else if (cmd.op === 'pause') {
+    ws._socket.pause();
   } else if (cmd.op === 'close') {
     client.close();
+  } else if (cmd.op === 'exit') {
+    emit({ ev: 'done', op: cmd.op });
+    process.exit(0);
   }
   emit({ ev: 'done', op: cmd.op });
 });
