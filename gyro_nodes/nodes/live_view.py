@@ -25,10 +25,21 @@ own Rust server; no system ROS and no ``foxglove_bridge`` are needed.
   then looks live).
 - Per client, the SDK keeps a bounded queue of ``client_queue`` outgoing messages
   (``message_backlog_size``): when it is full the oldest data message is dropped, so a
-  slow client never stalls the suite. foxglove-sdk 0.30.3 does not report these drops to
-  the program (it has no counter or callback for them): ``/diagnostics`` says so
-  (``client_drops`` = ``not reported by foxglove-sdk``) and counts what the node itself
-  sees: messages received and forwarded per channel.
+  slow client never stalls the suite. foxglove-sdk 0.30.3 does not count these drops (no
+  counter, no callback: ``client_drops`` says so); its only signal is a log record
+  ``outbox for client ADDR full`` (Rust ``tracing`` at INFO, forwarded by pyo3_log to the
+  Python logger :data:`OUTBOX_LOGGER`), throttled to at most one per 30 s for the whole
+  process. The node listens to that logger (:func:`outbox_reports`) and shows the records
+  on ``/diagnostics`` as what they are, episodes and not message counts:
+  ``client_outbox_full_events`` (records since the node started), the last client's
+  address and the record's age, and level WARN for :data:`OUTBOX_WARN_S` after a record.
+  The throttle and the logger are per process, not per server: several servers in one
+  process each show every record. ``FOXGLOVE_LOG_LEVEL`` set to ``warn`` or above
+  silences the records.
+- Time: with ``use_sim_time`` (beside a ``bag_player`` replay publishing ``/clock``) the
+  server offers the protocol's ``time`` capability and broadcasts the node's clock (the
+  last ``/clock``) at most ``time_hz`` times a second, whenever it changed, so that
+  Foxglove's time follows the replay.
 - Clients may not publish into the graph unless ``allow_client_publish`` is true: without
   it the server does not advertise the ``clientPublish`` capability and the SDK refuses a
   client's ``advertise`` (a status message to that client). With it, a client channel of
@@ -39,17 +50,23 @@ Parameters: ``address`` (``127.0.0.1``: loopback only; reach it from a laptop th
 SSH tunnel, see docs/live.md), ``port`` (8765; 0 takes a free port, which the diagnostics
 and :attr:`LiveViewNode.port` report; a port in use is refused at start-up),
 ``allowed_topics``, ``allow_client_publish``, ``discover_s``, ``client_queue``,
-``publish_hz``.
+``publish_hz``, ``time_hz``.
 
 Publishes ``/diagnostics``: one status named after the node (``live_view``), keys
 ``address``, ``port``, ``channels``, ``subscribed_channels``,
 ``ros_subscriptions``, ``received``, ``forwarded``, ``advertised_total``,
-``unadvertised_total``, ``skipped_unknown_type``, ``client_queue``, ``client_drops``,
-``client_publish``, ``client_published``, ``client_refused``.
+``unadvertised_total``, ``skipped_unknown_type``, ``client_published``,
+``client_refused``, ``time_broadcasts``, ``client_queue``, ``client_drops``,
+``client_outbox_full_events``, ``client_outbox_full_meaning``,
+``client_outbox_full_last_client``, ``client_outbox_full_last_age_s``, ``client_publish``,
+``sim_time``.
 """
 
 import fnmatch
+import logging
+import re
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -63,7 +80,7 @@ from msgs_util.schema import SchemaNotFoundError, message_class, message_definit
 from ._common import run
 from ._params import ParameterTable, Spec, float_spec
 
-__all__ = ['LiveViewNode', 'SPECS', 'PortInUseError', 'main']
+__all__ = ['LiveViewNode', 'SPECS', 'PortInUseError', 'main', 'outbox_reports']
 
 SPECS = [
     Spec('address', '127.0.0.1', 'address the WebSocket server listens on', read_only=True),
@@ -102,9 +119,79 @@ SPECS = [
     float_spec(
         'publish_hz', 1.0, 'rate of /diagnostics (Hz)', 0.0, 1000.0, low_open=True, read_only=True
     ),
+    float_spec(
+        'time_hz',
+        10.0,
+        'with use_sim_time: highest rate of the time broadcast to clients (Hz, wall clock)',
+        0.0,
+        1000.0,
+        low_open=True,
+        read_only=True,
+    ),
 ]
 
 CLIENT_DROPS = 'not reported by foxglove-sdk'
+
+#: The Python logger of foxglove-sdk's ``outbox for client ADDR full`` record: the Rust
+#: target ``foxglove::websocket::connected_client::send_lossy`` as pyo3_log names it
+#: (measured with foxglove-sdk 0.30.3).
+OUTBOX_LOGGER = 'foxglove.websocket.connected_client.send_lossy'
+#: The SDK's throttle of that record: one per this many seconds, for the whole process.
+OUTBOX_THROTTLE_S = 30.0
+#: The status stays WARN this long after a record (two throttle periods: while a client
+#: keeps overflowing, the next record comes at most 30 s after the last, plus the time to
+#: the next drop).
+OUTBOX_WARN_S = 2 * OUTBOX_THROTTLE_S
+OUTBOX_MEANING = (
+    'episodes logged by foxglove-sdk (at most one per 30 s per process), not message counts'
+)
+_OUTBOX_RE = re.compile(r'outbox for client (\S+) full')
+
+
+class _OutboxHandler(logging.Handler):
+    """The SDK's full-outbox records, process-wide; runs on the thread that logged (the
+    one calling ``Channel.log``): it only counts and notes the address."""
+
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self._guard = threading.Lock()
+        self._count = 0
+        self._last = None
+
+    def emit(self, record):
+        m = _OUTBOX_RE.search(record.getMessage())
+        if m is None:
+            return
+        with self._guard:
+            self._count += 1
+            self._last = (time.monotonic(), m.group(1))
+
+    def snapshot(self):
+        with self._guard:
+            return self._count, self._last
+
+
+_OUTBOX = None
+_OUTBOX_INSTALL = threading.Lock()
+
+
+def outbox_reports():
+    """``(count, last)`` of the SDK's ``outbox for client ADDR full`` records in this
+    process so far; ``last`` is ``(time.monotonic() of the record, ADDR)`` or None.
+
+    The first call puts a handler on :data:`OUTBOX_LOGGER` and lowers that logger's level
+    to INFO if it is above (the record is INFO); pyo3_log caches a logger's level at its
+    first record, so this is done before a server starts.
+    """
+    global _OUTBOX
+    with _OUTBOX_INSTALL:
+        if _OUTBOX is None:
+            logger = logging.getLogger(OUTBOX_LOGGER)
+            if logger.getEffectiveLevel() > logging.INFO:
+                logger.setLevel(logging.INFO)
+            _OUTBOX = _OutboxHandler()
+            logger.addHandler(_OUTBOX)
+    return _OUTBOX.snapshot()
 
 
 class PortInUseError(ParameterError):
@@ -185,12 +272,18 @@ class LiveViewNode(Node):
         }
         self._skipped = set()
         self._clients = set()
+        self._outbox_base = outbox_reports()[0]
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._time_ns = None  # the last time broadcast
+        self.counts['time_broadcasts'] = 0
         self._fox = foxglove.Context()
         # the server's thread only records and sets this flag; a 20 Hz steady timer acts on
         # it (the EventsExecutor has no guard conditions)
         self._dirty = False
         self.create_timer(0.05, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         capabilities = [foxglove.Capability.ClientPublish] if self._allow_publish else []
+        if self._sim_time:
+            capabilities.append(foxglove.Capability.Time)
         try:
             self._server = foxglove.start_server(
                 name=self.get_fully_qualified_name(),
@@ -215,6 +308,12 @@ class LiveViewNode(Node):
         self.discover()
         self.create_timer(float(v['discover_s']), self.discover)
         self.create_timer(1.0 / float(v['publish_hz']), self.publish_diagnostics)
+        if self._sim_time:
+            self.create_timer(
+                1.0 / float(v['time_hz']),
+                self.broadcast_time,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
         self.get_logger().info(
             f'Foxglove WebSocket server on ws://{self._address}:{self.port} '
             f'(topics {", ".join(self._patterns)})'
@@ -368,6 +467,18 @@ class LiveViewNode(Node):
             pub.publish(args[1])
             self.counts['client_published'] += 1
 
+    # -- time --------------------------------------------------------------------------
+    def broadcast_time(self):
+        """With ``use_sim_time``: send the clients the node's time (the last ``/clock``)
+        if it changed since the last broadcast; returns it, or None if nothing was sent."""
+        now_ns = self.get_clock().now().nanoseconds
+        if not self._sim_time or now_ns <= 0 or now_ns == self._time_ns:
+            return None
+        self._server.broadcast_time(now_ns)
+        self._time_ns = now_ns
+        self.counts['time_broadcasts'] += 1
+        return now_ns
+
     # -- diagnostics -------------------------------------------------------------------
     def served(self):
         """``{topic: (type, subscribed, received, forwarded)}`` of the advertised topics."""
@@ -392,14 +503,33 @@ class LiveViewNode(Node):
             **self.counts,
             'client_queue': self._queue,
             'client_drops': CLIENT_DROPS,
-            'client_publish': self._allow_publish,
         }
+        count, last = outbox_reports()
+        events = count - self._outbox_base
+        age_s = None if last is None or events == 0 else time.monotonic() - last[0]
+        values.update(
+            {
+                'client_outbox_full_events': events,
+                'client_outbox_full_meaning': OUTBOX_MEANING,
+                'client_outbox_full_last_client': '' if age_s is None else last[1],
+                'client_outbox_full_last_age_s': '' if age_s is None else round(age_s, 1),
+                'client_publish': self._allow_publish,
+                'sim_time': self._sim_time,
+            }
+        )
         message = (
             f'ws://{self._address}:{self.port}: {values["channels"]} channels, '
             f'{subscribed} subscribed'
         )
+        level = 0
+        if age_s is not None and age_s < OUTBOX_WARN_S:
+            level = 1
+            message += (
+                f'; outbox of client {last[1]} full {age_s:.0f} s ago: its oldest messages '
+                'dropped (foxglove-sdk logs such episodes at most once per 30 s, no counts)'
+            )
         name = self.get_fully_qualified_name()
-        return name.lstrip('/'), 0, message, name, values
+        return name.lstrip('/'), level, message, name, values
 
     def publish_diagnostics(self):
         """Publish the node's ``/diagnostics`` status now; returns the serialized array."""
