@@ -77,7 +77,7 @@ from gyro_nodes.core.errors import ParameterError
 from msgs_util.diagnostics import Status, serialize_diagnostic_array
 from msgs_util.schema import SchemaNotFoundError, message_class, message_definition
 
-from ._common import run
+from ._common import QOS_DATA, run
 from ._params import ParameterTable, Spec, float_spec
 
 __all__ = ['LiveViewNode', 'SPECS', 'PortInUseError', 'main', 'outbox_reports']
@@ -385,7 +385,9 @@ class LiveViewNode(Node):
             i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos
         )
         return QoSProfile(
-            depth=100,
+            # the suite's own depth for data (QOS_DATA): a roll generator catching up
+            # publishes many samples in one callback, and the executor hands them on after it
+            depth=QOS_DATA.depth,
             history=HistoryPolicy.KEEP_LAST,
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
