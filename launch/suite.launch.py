@@ -1,7 +1,7 @@
 """The gyro_nodes suite as separate processes: two ships, four instruments, the estimator.
 
     ros2 launch gyro_nodes suite.launch.py [namespace:=NS] [rate:=HZ] [bag_path:=DIR]
-        [params_file:=FILE] [identify:=true]
+        [params_file:=FILE] [identify:=true] [live:=true] [live_port:=PORT]
 
 The nodes are arranged as ``gyro-errors demo`` arranges them (gyro_nodes/nodes/demo.py):
 a roll generator in ``rivkin/`` (Rivkin's rate-form roll) feeding the gyrotachometer, a
@@ -27,6 +27,12 @@ namespace), and then the launch arguments:
     samples, and the estimator follows its ``roitenberg/roll/identified`` (the prediction
     beside the declared theory of the Roitenberg instruments; recorded into the bag).
     Default ``false``: no identifier, the estimator follows ``roll/identified``.
+``live``
+    ``true``: the suite in Foxglove too, as ``gyro-errors demo --live``: a ``live_view``
+    (:data:`LIVE`, at the suite's namespace) serves every topic of the graph over the
+    Foxglove WebSocket protocol on ``127.0.0.1`` (docs/live.md). Default ``false``.
+``live_port``
+    its TCP port (default 8765, the node's default).
 
 The launch imports are inside :func:`generate_launch_description`, so that this file can
 be read (its :data:`SUITE`) where launch_ros is not installed.
@@ -52,6 +58,11 @@ SUITE = (
 #: demo's ``--identify``), and the topic the estimator then follows.
 IDENTIFIER = ('roll_identifier', 'roitenberg')
 IDENTIFIED_TOPIC = 'roitenberg/roll/identified'
+
+#: ``(executable, namespace below the suite's)`` of the live view started by ``live:=true``
+#: (the demo's ``--live``), and its default port (``live_port``).
+LIVE = ('live_view', '')
+LIVE_PORT = 8765
 
 #: Recorded with the estimator's own topics when ``bag_path`` is set (demo's RECORDED_ROLLS).
 RECORDED_ROLLS = (
@@ -84,6 +95,11 @@ def generate_launch_description():
         DeclareLaunchArgument('identify', default_value='false',
                               description='also run the roll_identifier in roitenberg/ and '
                               'have the estimator follow its roll/identified'),
+        DeclareLaunchArgument('live', default_value='false',
+                              description='also run a live_view: the graph in Foxglove over '
+                              'a WebSocket on 127.0.0.1'),
+        DeclareLaunchArgument('live_port', default_value=str(LIVE_PORT),
+                              description='TCP port of the live_view'),
     ]
     identify = LaunchConfiguration('identify')
     params_file = LaunchConfiguration('params_file')
@@ -106,5 +122,11 @@ def generate_launch_description():
     nodes.append(Node(package=PACKAGE, executable=executable, name=executable,
                       namespace=namespace, parameters=[params_file],
                       output='screen', emulate_tty=True, condition=IfCondition(identify)))
+    executable, namespace = LIVE
+    port = ParameterValue(LaunchConfiguration('live_port'), value_type=int)
+    nodes.append(Node(package=PACKAGE, executable=executable, name=executable,
+                      namespace=namespace, parameters=[params_file, {'port': port}],
+                      output='screen', emulate_tty=True,
+                      condition=IfCondition(LaunchConfiguration('live'))))
     suite = GroupAction([PushROSNamespace(LaunchConfiguration('namespace')), *nodes])
     return LaunchDescription([*args, suite])

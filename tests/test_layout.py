@@ -204,7 +204,7 @@ def test_what_the_launch_file_names_is_installed(ament_env):
     share = Path(get_package_share_directory(PACKAGE))
     module = _load_launch_module(share / 'launch' / LAUNCH_FILE)
     assert module.PACKAGE == PACKAGE
-    for executable, _ in (*module.SUITE, module.IDENTIFIER):
+    for executable, _ in (*module.SUITE, module.IDENTIFIER, module.LIVE):
         assert executable in EXECUTABLES
         path = _ros2run_executable_path(PACKAGE, executable)
         assert path is not None and Path(path).parent == ament_env / 'lib' / PACKAGE
@@ -226,6 +226,66 @@ def test_the_launch_file_arranges_the_nodes_as_the_demo():
     assert module.IDENTIFIER == (extra.kind, extra.namespace)
     est = next(s for s in onboard if s.kind == 'error_estimator')
     assert est.params['identified_topic'] == module.IDENTIFIED_TOPIC
+
+
+def _launch_calls(name):
+    """The calls of ``name`` in the launch file's source: ``(first argument, keywords)``,
+    constants where the source has them (launch_ros cannot be imported here to build the
+    description: :data:`_NO_LAUNCH_ROS`)."""
+    import ast
+
+    tree = ast.parse((REPO / 'launch' / LAUNCH_FILE).read_text())
+    calls = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, 'id', None) == name:
+            first = node.args[0] if node.args else None
+            calls.append(
+                (
+                    first.value if isinstance(first, ast.Constant) else first,
+                    {k.arg: k.value for k in node.keywords},
+                )
+            )
+    return calls
+
+
+def test_the_launch_arguments_are_the_documented_ones():
+    """Every argument the launch file declares is documented in its docstring, and the
+    other way round."""
+    import re
+
+    module = _load_launch_module(REPO / 'launch' / LAUNCH_FILE)
+    declared = {name for name, _ in _launch_calls('DeclareLaunchArgument')}
+    documented = set(re.findall(r'^``(\w+)``$', module.__doc__, flags=re.M))
+    assert declared == documented
+    assert {'live', 'live_port'} <= declared
+
+
+def test_live_true_adds_the_live_view_as_the_demo_does():
+    """live:=true adds one node: the live_view executable, named live_view, at the suite's
+    namespace (the demo's --live: a LiveViewNode of the default name and no namespace),
+    on live_port (default: the node's default port), under the condition of ``live``."""
+    import ast
+
+    from gyro_nodes.nodes import live_view
+
+    module = _load_launch_module(REPO / 'launch' / LAUNCH_FILE)
+    assert module.LIVE == ('live_view', '')
+    assert EXECUTABLES[module.LIVE[0]][0] == live_view.__name__
+    assert module.LIVE_PORT == next(s.default for s in live_view.SPECS if s.name == 'port')
+    defaults = {name: kw['default_value'] for name, kw in _launch_calls('DeclareLaunchArgument')}
+    assert ast.literal_eval(defaults['live']) == 'false'
+    assert ast.unparse(defaults['live_port']) == 'str(LIVE_PORT)'
+    conditions = [
+        ast.unparse(kw['condition']) for _, kw in _launch_calls('Node') if 'condition' in kw
+    ]
+    assert conditions == ['IfCondition(identify)', "IfCondition(LaunchConfiguration('live'))"]
+    # the demo's live view: the node's own name, in no namespace
+    import inspect
+
+    from gyro_nodes.nodes import demo
+
+    source = inspect.getsource(demo._add_live_view)
+    assert 'LiveViewNode(\n        context=context,' in source and 'namespace' not in source
 
 
 @pytest.mark.parametrize('namespace', ['', 'ship1', 'fleet/ship2'])
@@ -303,6 +363,68 @@ def test_ros2_launch_runs_the_suite(ament_env, tmp_path):
     # a_H = 0.006 came from demo.yaml under the namespace: the paper's theory std
     assert float(status['roitenberg/gyropendulum/alpha']['theory_std']) == pytest.approx(
         2.0892e-5, rel=1e-4)
+
+
+@pytest.mark.slow
+def test_ros2_launch_live_serves_the_suite(ament_env):
+    """Where launch_ros is importable: live:=true live_port:=P starts a live_view that
+    Foxglove's client reaches on 127.0.0.1:P and that advertises the suite's topics."""
+    try:
+        import launch  # noqa: F401
+        import launch_ros  # noqa: F401
+    except ImportError:
+        pytest.skip(_NO_LAUNCH_ROS)
+    import socket
+    import time
+
+    from ament_index_python.packages import get_package_share_directory
+
+    from test_live_view import Client
+
+    path = Path(get_package_share_directory(PACKAGE)) / 'launch' / LAUNCH_FILE
+    namespace = f'launch_live_{os.getpid()}'
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        port = s.getsockname()[1]
+    driver = (
+        'import sys\n'
+        'from launch import LaunchDescription, LaunchService\n'
+        'from launch.actions import IncludeLaunchDescription, Shutdown, TimerAction\n'
+        'from launch.launch_description_sources import PythonLaunchDescriptionSource\n'
+        'path, ns, port = sys.argv[1:]\n'
+        'args = {"namespace": ns, "live": "true", "live_port": port}.items()\n'
+        'ld = LaunchDescription([\n'
+        '    IncludeLaunchDescription(PythonLaunchDescriptionSource(path),\n'
+        '                             launch_arguments=args),\n'
+        '    TimerAction(period=30.0, actions=[Shutdown(reason="test done")])])\n'
+        'service = LaunchService()\n'
+        'service.include_launch_description(ld)\n'
+        'sys.exit(service.run())\n'
+    )
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(ament_env))
+    proc = subprocess.Popen(
+        [sys.executable, '-c', driver, str(path), namespace, str(port)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    client = None
+    try:
+        end = time.monotonic() + 25.0
+        while True:  # the server is up once the node has started
+            client = Client(port)
+            if client.wait(lambda e: e['ev'] in ('open', 'close', 'eof'))['ev'] == 'open':
+                break
+            client.close()
+            assert time.monotonic() < end and proc.poll() is None, 'no live_view on the port'
+            time.sleep(0.5)
+        stats = f'/{namespace}/estimator/rivkin/gyrotachometer/error'
+        while stats not in client.advertised():
+            client.wait(lambda e: e['ev'] == 'advertise', end - time.monotonic())
+        assert f'/{namespace}/rivkin/roll/imu' in client.advertised()
+    finally:
+        if client is not None:
+            client.close()
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out[-3000:]
 
 
 # --- launchers in the checkout ---------------------------------------------------------
