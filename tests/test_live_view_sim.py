@@ -95,7 +95,7 @@ def test_time_follows_the_replay_clock(ros_context, events_executor, unique_topi
 RATE_HZ = 50.0
 DURATION_S = 120.0
 RATE_FACTOR = 10.0  # the roll paced at 10 times real time: 12 s of wall time a run
-PAUSE_AT = 0.25  # the client stops reading a quarter into the roll
+PAUSE_AT = 0.1  # the client stops reading a tenth into the roll (1.2 s)
 QUEUE = 1024  # the default: it absorbs the paced roll's bursts while the client reads
 
 
@@ -240,13 +240,17 @@ def test_a_client_that_stops_reading(ros_context):
     # the samples are summed follows the executor's batching, which differs from run to
     # run (measured: the last digit of means and variances), so floats are equal to a
     # relative 1e-10: the rounding of 6000 terms is ~6000 * 2.2e-16 = 1.3e-12 relative,
-    # while one sample more or less moves a mean by ~1/6000.
+    # while one sample more or less moves a mean by ~1/6000. Not compared: good_age_s, the
+    # age of the last good sample at the moment of the summary, a reading of the clock
+    # (which moves in the /clock's 0.1 s steps), not a statistic of the samples.
     assert slow.keys() == plain.keys() and len(slow) >= 8
     for name, d in slow.items():
         other = plain[name]
         assert d.keys() == other.keys()
         assert d['samples'] == other['samples'] > 0, name
         for k, x in d.items():
+            if k == 'good_age_s':
+                continue
             y = other[k]
             if isinstance(x, float) and not (math.isnan(x) and math.isnan(y)):
                 assert x == pytest.approx(y, rel=1e-10, abs=1e-300), (name, k, x, y)
