@@ -112,8 +112,7 @@ def test_the_estimator_keeps_the_measured_channel_live(
 ):
     """The error estimator on ``heading/gyrocompass`` and ``heading/reference`` (as the
     motion sensor publishes them): the running std, the latency and the std without it.
-    A slow swing (60 s) so that the first regression's ``sin(w tau)/w`` is 0.05 % short of
-    ``tau``. Cost: 3 000 + 600 messages, about 1 s."""
+    A slow swing (60 s). Cost: 3 000 + 600 messages, about 1 s."""
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
 
@@ -165,12 +164,14 @@ def test_the_estimator_keeps_the_measured_channel_live(
     n = d['samples']
     rate_std = 5.0 * DEG * 2 * np.pi / 60.0 / math.sqrt(2)
     # the slope of white noise on the rate: se = sigma / (rate_std sqrt(n)), 4 of them; the
-    # Hermite curve of the 1 Hz reference misses the swing by (w dt)^4/384 of 5 deg, 1e-5 deg
+    # spline of the 1 Hz reference misses the swing by (w dt)^4/384 of 5 deg, 1e-5 deg
     assert d['latency_s'] == pytest.approx(tau, abs=4 * sigma / (rate_std * math.sqrt(n)))
     # the std without the latency: sigma within 4 / sqrt(2 n)
     assert d['corrected_std'] == pytest.approx(sigma, rel=4 / math.sqrt(2 * n))
     assert d['std'] > 2 * d['corrected_std']
     assert d['std_ci95_low'] < d['std'] < d['std_ci95_high']
+    assert d['latency_ci95_low'] < tau < d['latency_ci95_high']
+    assert f'latency {d["latency_s"]:.3g} s [' in message
 
 
 def test_a_gyrocompass_late_behind_its_reference_is_still_aligned():
@@ -201,3 +202,95 @@ def test_a_gyrocompass_late_behind_its_reference_is_still_aligned():
     for t in range(40):
         lone.add_gyro(t * 10**9, yaw(t))
     assert lone.unaligned == 40 - 31  # 0..8 s are more than 30 s behind 39 s
+
+
+def _feed(live, t_gyro_ns, yaw_gyro, t_ref_ns, yaw_ref):
+    """Both headings into a live channel in stamp order (the reference first at a tie)."""
+    events = [(int(t), 1, float(y)) for t, y in zip(t_ref_ns, yaw_ref, strict=True)]
+    events += [(int(t), 2, float(y)) for t, y in zip(t_gyro_ns, yaw_gyro, strict=True)]
+    events.sort(key=lambda e: e[:2])
+    for t, which, y in events:
+        (live.add_reference if which == 1 else live.add_gyro)(t, y)
+
+
+def test_the_live_channel_gives_the_offline_latency_on_the_shared_logs():
+    """The shared logs' two headings through :class:`RunningHeadingError`, as the error
+    estimator takes them: the final latency, its interval and the corrected std are those of
+    the offline analysis (``gyro-errors report``, :func:`gyrocompass_check`), not the first
+    regression's 0.94 s. Cost: reading the logs, 5 600 samples and one fit, about 1 s."""
+    if not (S330.is_file() and GYR1.is_file()):
+        pytest.skip(f'{NBP} is absent')
+    from gyro_nodes.offline.gyrocompass import gyrocompass_check
+    from gyro_nodes.offline.nmea_log import read_log_headings, read_logs
+    from gyro_nodes.pipeline.heading_error import RunningHeadingError
+
+    headings = read_log_headings(read_logs([S330, GYR1]))
+    off = gyrocompass_check(headings)
+    live = RunningHeadingError()  # the error estimator's: max_gap_s 5, window_s 600
+    _feed(live, *headings['heading/gyrocompass'], *headings['heading/reference'])
+    d = live.summary()
+    # the same samples: every gyrocompass sample inside the reference (625 s < the one hour
+    # the live channel holds)
+    assert d['latency_samples'] == off['raw']['samples'] == 3120
+    # the same samples through the same code (core.heading_error.heading_latency) on the
+    # same arrays agree to the last bit on one machine; between machines the 2-column least
+    # squares can differ in its last digits, which moves the iteration's stop by at most one
+    # step, below 1e-9 s by its rule (|step| < 1e-9 s): that is the tolerance, and the
+    # corrected std, stationary in tau at the least-squares optimum, moves by far less
+    assert d['latency_s'] == pytest.approx(off['latency_s'], abs=1e-9)
+    assert d['latency_ci95_low'] == pytest.approx(off['latency_ci95_low'], abs=1e-9)
+    assert d['latency_ci95_high'] == pytest.approx(off['latency_ci95_high'], abs=1e-9)
+    assert d['corrected_std'] == pytest.approx(off['latency_corrected']['std'], rel=1e-9)
+    assert d['corr_rate'] == pytest.approx(off['corr_rate'], rel=1e-9)
+    # the numbers of docs/sensors.md: 1.17 s [1.08, 1.26], 0.146 deg; the first regression
+    # (0.94 s) is 0.23 s short, outside the interval
+    assert f'{d["latency_s"]:.3g} [{d["latency_ci95_low"]:.3g}, {d["latency_ci95_high"]:.3g}]' == (
+        '1.17 [1.08, 1.26]'
+    )
+    assert math.degrees(d['corrected_std']) == pytest.approx(0.146, abs=5e-4)
+    assert off['latency_first_regression_s'] < d['latency_ci95_low']
+
+
+def test_the_live_channel_recovers_a_known_latency_within_its_interval():
+    """A gyrocompass 0.9 s late behind a 1 Hz reference, the yaw swinging at 10.7 s (the
+    shared logs' peak), where a single regression gives ``sin(w tau) / w``, 0.042 s short:
+    the live channel's iterated estimate recovers ``tau`` within its interval and within the
+    noise's bound; with a shorter ``latency_window_s`` it holds only that much.
+    Cost: 6 000 samples, two fits, about 0.1 s."""
+    from gyro_nodes.pipeline.heading_error import RunningHeadingError
+
+    rng = np.random.default_rng(1806)
+    tau, sigma = 0.9, 0.05 * DEG
+    tg = np.arange(5_000) * 0.2  # 1000 s at 5 Hz
+    tr = np.arange(1_000) * 1.0 + 0.37
+    hg = _heading(tg - tau) + rng.normal(0.0, sigma, tg.size)
+    to_ns = 1_700_000_000 * 10**9
+
+    def feed(live):
+        _feed(
+            live,
+            np.round(tg * 1e9) + to_ns,
+            np.pi / 2 - hg,
+            np.round(tr * 1e9) + to_ns,
+            np.pi / 2 - _heading(tr),
+        )
+        return live.summary()
+
+    d = feed(RunningHeadingError())
+    n = d['latency_samples']
+    inside = (tg >= tr[0]) & (tg <= tr[-1])
+    assert n == np.count_nonzero(inside)
+    # as the offline test: se = sigma / (std(rate) sqrt(n)), 4 of them (a 6e-5 chance to
+    # fail), plus 5e-4 s for the 1 Hz spline's miss of the 10.7 s swing
+    se = sigma / (np.std(_rate(tg[inside])) * math.sqrt(n))
+    assert abs(d['latency_s'] - tau) < 4 * se + 5e-4
+    first = math.sin(2 * math.pi / 10.7 * tau) / (2 * math.pi / 10.7)
+    assert abs(first - tau) > 10 * (4 * se + 5e-4)  # a single regression would fail here
+    assert d['latency_ci95_low'] < tau < d['latency_ci95_high']
+    assert d['corrected_std'] == pytest.approx(sigma, rel=4 / math.sqrt(2 * n))
+    # the last 200 s only: about 1000 gyrocompass samples, the estimate still within its
+    # interval (wider: 5 times fewer samples)
+    short = feed(RunningHeadingError(latency_window_s=200.0))
+    assert 990 <= short['latency_samples'] <= 1001
+    assert short['latency_ci95_low'] < tau < short['latency_ci95_high']
+    assert short['samples'] == d['samples']  # the running statistics keep the whole run

@@ -35,7 +35,7 @@ import numpy as np
 from .errors import ParameterError
 from .stats import ChannelStatistics
 
-__all__ = ['HeadingError', 'heading_error']
+__all__ = ['HeadingError', 'heading_error', 'heading_latency']
 
 _MIN_SAMPLES = 20
 _ITERATIONS = 20
@@ -95,6 +95,120 @@ def _std_row(st):
     }
 
 
+class _Aligned:
+    """The gyrocompass's samples inside the reference's splines: stamps ``t``, headings
+    ``hg``, the reference ``ref`` and its rate ``rate`` there, the difference ``e``."""
+
+    def __init__(self, t, hg, ref, rate, reference):
+        self.t, self.hg, self.ref, self.rate, self.reference = t, hg, ref, rate, reference
+        self.e = _wrap(hg - ref)
+
+
+def _prepare(t_gyro_s, heading_gyro, t_ref_s, heading_ref, max_gap_s, n_batches):
+    """The arrays checked, the reference sorted, unwrapped and splined, the gyrocompass's
+    samples inside it (:class:`_Aligned`)."""
+    tg = np.asarray(t_gyro_s, dtype=float).ravel()
+    hg = np.asarray(heading_gyro, dtype=float).ravel()
+    tr = np.asarray(t_ref_s, dtype=float).ravel()
+    hr = np.asarray(heading_ref, dtype=float).ravel()
+    if tg.shape != hg.shape or tr.shape != hr.shape:
+        raise ParameterError('heading', None, 'each heading needs one stamp per sample')
+    n_batches = int(n_batches)
+    if n_batches < 3:
+        raise ParameterError('n_batches', n_batches, 'must be >= 3')
+    ok = np.isfinite(tr) & np.isfinite(hr)
+    tr, hr = tr[ok], hr[ok]
+    order = np.argsort(tr, kind='stable')
+    tr, hr = tr[order], np.unwrap(hr[order])
+    ok = np.isfinite(tg) & np.isfinite(hg)
+    tg, hg = tg[ok], hg[ok]
+    reference = _Reference(tr, hr, float(max_gap_s))
+    ref, rate = reference.at(tg)
+    keep = np.isfinite(ref)
+    if np.count_nonzero(keep) < _MIN_SAMPLES:
+        raise ParameterError(
+            'heading',
+            None,
+            f'{np.count_nonzero(keep)} gyrocompass samples within the reference: at least '
+            f'{_MIN_SAMPLES} are needed',
+        )
+    return _Aligned(tg[keep], hg[keep], ref[keep], rate[keep], reference)
+
+
+def _latency(prep, window_s, n_batches):
+    """The latency's part of :func:`heading_error` (``latency_*``, ``latency_corrected``)."""
+    t, hg_t, reference = prep.t, prep.hg, prep.reference
+    out = {}
+    # latency: e = b - tau h' by least squares, iterated on the shifted reference
+    # (Gauss-Newton on h_g(t) - h_ref(t - tau)): one regression alone gives sin(w tau)/w
+    # for a yaw of frequency w, 4.5 % short at 10.7 s and 0.9 s
+    tau = 0.0
+    shifted, srate = prep.ref, prep.rate
+    iterations = 0
+    for _ in range(_ITERATIONS):
+        ok = np.isfinite(shifted)
+        A = np.column_stack([np.ones(np.count_nonzero(ok)), srate[ok]])
+        step = -float(np.linalg.lstsq(A, _wrap(hg_t[ok] - shifted[ok]), rcond=None)[0][1])
+        if tau == 0.0:
+            out['latency_first_regression_s'] = step
+        tau += step
+        iterations += 1
+        shifted, srate = reference.at(t - tau)
+        if abs(step) < 1e-9:
+            break
+    out['latency_iterations'] = iterations
+    ok = np.isfinite(shifted)
+    resid = _wrap(hg_t - shifted)
+    edges = np.linspace(t[0], t[-1], n_batches + 1)
+    slopes = []
+    for k in range(n_batches):
+        sel = ok & (t >= edges[k]) & ((t < edges[k + 1]) if k < n_batches - 1 else True)
+        if np.count_nonzero(sel) >= 3 and np.ptp(srate[sel]) > 0:
+            Ak = np.column_stack([np.ones(np.count_nonzero(sel)), srate[sel]])
+            slopes.append(tau - float(np.linalg.lstsq(Ak, resid[sel], rcond=None)[0][1]))
+    out['latency_s'] = tau
+    out['latency_ci95_low'] = out['latency_ci95_high'] = None
+    out['latency_batches'] = len(slopes)
+    if len(slopes) >= 3:
+        from scipy.stats import t as student  # scipy: loaded when it runs
+
+        sl = np.asarray(slopes)
+        half = float(student.ppf(0.975, sl.size - 1)) * float(np.std(sl, ddof=1))
+        half /= math.sqrt(sl.size)
+        out['latency_ci95_low'], out['latency_ci95_high'] = tau - half, tau + half
+    st2 = ChannelStatistics(window_s=window_s)
+    st2.update(t[ok], resid[ok])
+    out['latency_corrected'] = _std_row(st2)
+    return out
+
+
+def heading_latency(
+    t_gyro_s, heading_gyro, t_ref_s, heading_ref, *, max_gap_s=5.0, window_s=600.0, n_batches=10
+):
+    """The relative latency of the two headings and the difference corrected for it: the
+    ``latency_*`` and ``latency_corrected`` entries of :func:`heading_error` (with
+    ``samples``, ``corr_rate`` and ``latency_iterations``), by the same code on the same
+    arrays, without the raw statistics, the spectrum and the roll.
+
+    The live channel (:class:`gyro_nodes.pipeline.heading_error.RunningHeadingError`) calls
+    it on the samples it holds. Cost: one cubic spline of the reference and, per iteration
+    (at most 20; the step falls below 1 ns in about 8 on the shared logs), one evaluation of
+    it at the gyrocompass's stamps: linear in the samples.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`heading_error`.
+    """
+    prep = _prepare(t_gyro_s, heading_gyro, t_ref_s, heading_ref, max_gap_s, n_batches)
+    out = _latency(prep, window_s, n_batches)
+    out['samples'] = int(prep.t.size)
+    out['corr_rate'] = (
+        float(np.corrcoef(prep.e, prep.rate)[0, 1]) if np.std(prep.rate) > 0 else None
+    )
+    return out
+
+
 def heading_error(
     t_gyro_s,
     heading_gyro,
@@ -138,75 +252,14 @@ def heading_error(
     ParameterError
         Fewer than 20 common samples, mismatched shapes, bad settings.
     """
-    tg = np.asarray(t_gyro_s, dtype=float).ravel()
-    hg = np.asarray(heading_gyro, dtype=float).ravel()
-    tr = np.asarray(t_ref_s, dtype=float).ravel()
-    hr = np.asarray(heading_ref, dtype=float).ravel()
-    if tg.shape != hg.shape or tr.shape != hr.shape:
-        raise ParameterError('heading', None, 'each heading needs one stamp per sample')
-    n_batches = int(n_batches)
-    if n_batches < 3:
-        raise ParameterError('n_batches', n_batches, 'must be >= 3')
-    ok = np.isfinite(tr) & np.isfinite(hr)
-    tr, hr = tr[ok], hr[ok]
-    order = np.argsort(tr, kind='stable')
-    tr, hr = tr[order], np.unwrap(hr[order])
-    ok = np.isfinite(tg) & np.isfinite(hg)
-    tg, hg = tg[ok], hg[ok]
-    reference = _Reference(tr, hr, float(max_gap_s))
-    ref, rate = reference.at(tg)
-    keep = np.isfinite(ref)
-    t, e, rate = tg[keep], _wrap(hg[keep] - ref[keep]), rate[keep]
-    if t.size < _MIN_SAMPLES:
-        raise ParameterError(
-            'heading',
-            None,
-            f'{t.size} gyrocompass samples within the reference: at least {_MIN_SAMPLES} '
-            'are needed',
-        )
+    prep = _prepare(t_gyro_s, heading_gyro, t_ref_s, heading_ref, max_gap_s, n_batches)
+    t, e, rate = prep.t, prep.e, prep.rate
     out = HeadingError()
     out['overlap_s'] = float(t[-1] - t[0])
     st = ChannelStatistics(window_s=window_s)
     st.update(t, e)
     out['raw'] = _std_row(st)
-    # latency: e = b - tau h' by least squares, iterated on the shifted reference
-    # (Gauss-Newton on h_g(t) - h_ref(t - tau)): one regression alone gives sin(w tau)/w
-    # for a yaw of frequency w, 4.5 % short at 10.7 s and 0.9 s
-    hg_t = hg[keep]
-    tau = 0.0
-    shifted, srate = ref[keep], rate
-    for _ in range(_ITERATIONS):
-        ok = np.isfinite(shifted)
-        A = np.column_stack([np.ones(np.count_nonzero(ok)), srate[ok]])
-        step = -float(np.linalg.lstsq(A, _wrap(hg_t[ok] - shifted[ok]), rcond=None)[0][1])
-        if tau == 0.0:
-            out['latency_first_regression_s'] = step
-        tau += step
-        shifted, srate = reference.at(t - tau)
-        if abs(step) < 1e-9:
-            break
-    ok = np.isfinite(shifted)
-    resid = _wrap(hg_t - shifted)
-    edges = np.linspace(t[0], t[-1], n_batches + 1)
-    slopes = []
-    for k in range(n_batches):
-        sel = ok & (t >= edges[k]) & ((t < edges[k + 1]) if k < n_batches - 1 else True)
-        if np.count_nonzero(sel) >= 3 and np.ptp(srate[sel]) > 0:
-            Ak = np.column_stack([np.ones(np.count_nonzero(sel)), srate[sel]])
-            slopes.append(tau - float(np.linalg.lstsq(Ak, resid[sel], rcond=None)[0][1]))
-    out['latency_s'] = tau
-    out['latency_ci95_low'] = out['latency_ci95_high'] = None
-    out['latency_batches'] = len(slopes)
-    if len(slopes) >= 3:
-        from scipy.stats import t as student  # scipy: loaded when it runs
-
-        sl = np.asarray(slopes)
-        half = float(student.ppf(0.975, sl.size - 1)) * float(np.std(sl, ddof=1))
-        half /= math.sqrt(sl.size)
-        out['latency_ci95_low'], out['latency_ci95_high'] = tau - half, tau + half
-    st2 = ChannelStatistics(window_s=window_s)
-    st2.update(t[ok], resid[ok])
-    out['latency_corrected'] = _std_row(st2)
+    out.update(_latency(prep, window_s, n_batches))
     out['rate_std'] = float(np.std(rate))
     out['corr_rate'] = float(np.corrcoef(e, rate)[0, 1]) if np.std(rate) > 0 else None
     # spectral peak (Welch, on the median step)

@@ -857,10 +857,15 @@ class ErrorEstimatorNode(Node):
             level, message = 3, 'no aligned sample yet (the gyrocompass and the reference)'
         else:
             level = 0
-            message = (
-                f'std {math.degrees(d["std"]):.3g} deg over {d["samples"]} samples, '
-                f'latency {d["latency_s"]:.3g} s (first regression)'
-            )
+            message = f'std {math.degrees(d["std"]):.3g} deg over {d["samples"]} samples, '
+            if math.isnan(d['latency_s']):
+                message += 'latency not estimated yet (fewer than 20 samples)'
+            else:  # the iterated regression of the offline analysis, with its interval
+                message += (
+                    f'latency {d["latency_s"]:.3g} s [{d["latency_ci95_low"]:.3g}, '
+                    f'{d["latency_ci95_high"]:.3g}], std '
+                    f'{math.degrees(d["corrected_std"]):.3g} deg without it'
+                )
         return MEASURED_GYROCOMPASS, level, message, self.get_fully_qualified_name(), d
 
     def _on_diagnostics(self, msg):

@@ -2,20 +2,34 @@
 
 :class:`RunningHeadingError` takes the gyrocompass's and the reference's headings as they
 arrive (``heading/gyrocompass``, ``heading/reference`` of the ``motion_sensor``) and keeps
-the measured channel ``measured/gyrocompass/heading_error``: the difference gyrocompass -
-reference on the gyrocompass's stamps, the reference unwrapped across 0/360 deg and
-interpolated there by the cubic Hermite curve through its two neighbouring samples with
-three-point (finite-difference) slopes (a gyrocompass sample waits for the reference sample
-after it and one more), not across a reference gap longer than ``max_gap_s``; the running
-statistics of every channel (:class:`~gyro_nodes.core.stats.ChannelStatistics`, batch means
-with automatic batches: no theory gives this channel a correlation time); and the first
-regression of the difference on the heading rate (the curve's slope): the relative latency
-``tau`` (positive: the gyrocompass late) and the std left once ``tau h'`` is taken out.
+the measured channel ``measured/gyrocompass/heading_error``:
 
-Offline, :func:`gyro_nodes.core.heading_error.heading_error` does the same on whole arrays
-with a global cubic spline and iterates the regression on the shifted reference (one
-regression gives ``sin(w tau) / w`` for a yaw swing of frequency ``w``: 4.5 % short at
-10.7 s and 1 s); the two agree to that order. No rclpy.
+- as the samples come, the difference gyrocompass - reference on the gyrocompass's stamps,
+  the reference unwrapped across 0/360 deg and interpolated there by the cubic Hermite curve
+  through its two neighbouring samples with three-point (finite-difference) slopes (a
+  gyrocompass sample waits for the reference sample after it and one more), not across a
+  reference gap longer than ``max_gap_s``, into the running statistics of every channel
+  (:class:`~gyro_nodes.core.stats.ChannelStatistics`, batch means with automatic batches:
+  no theory gives this channel a correlation time): ``samples``, ``mean``, ``std`` and its
+  interval;
+- at a summary, the relative latency ``tau`` (positive: the gyrocompass late) with its
+  interval, the std left once the reference is shifted by it and the correlation with the
+  heading rate, by the offline analysis itself
+  (:func:`gyro_nodes.core.heading_error.heading_latency`: a global cubic spline of the
+  reference, the regression on the heading rate iterated on the shifted reference) on the
+  samples of the last ``latency_window_s`` that the class holds. A single regression gives
+  ``sin(w tau) / w`` for a yaw swing of frequency ``w`` (0.94 s for 1.17 s on the shared
+  logs); on the same samples the live estimate is the offline one
+  (``tests/test_heading_error.py``).
+
+Cost. Per sample: an append and the Hermite step (2-4 us). Per summary (the estimator's
+``publish_hz``), when samples came since the last: the fit, linear in the samples held (one
+spline, then one evaluation of it and a 2-column least squares per iteration, at most 20),
+CPU time measured on the 2-core CI machine under load: 6.7 ms for the shared logs (3125
+gyrocompass and 625 reference samples, 12 iterations), 10 ms for an hour at 5 Hz and 1 Hz
+(18 000 and 3 600, 4 iterations), 25 ms for an hour of both at 10 Hz (4 iterations): 0.1
+to 0.15 ms per iteration and 1000 samples held, so at most about 0.13 s (20 iterations over
+an hour of both at 10 Hz) on the executor thread at a publication. No rclpy.
 """
 
 import bisect
@@ -25,6 +39,8 @@ from operator import itemgetter
 
 import numpy as np
 
+from ..core.errors import ParameterError
+from ..core.heading_error import heading_latency
 from ..core.stats import ChannelStatistics
 
 __all__ = ['MEASURED_GYROCOMPASS', 'HEADING_ERROR_FIELDS', 'RunningHeadingError']
@@ -42,6 +58,9 @@ HEADING_ERROR_FIELDS = (
     'latency_s',
     'corrected_std',
     'corr_rate',
+    'latency_ci95_low',
+    'latency_ci95_high',
+    'latency_samples',
 )
 _NS = 1_000_000_000
 _time = itemgetter(0)  # a reference sample's stamp
@@ -50,6 +69,10 @@ _TWO_PI = 2.0 * math.pi
 
 def _wrap(x):
     return (x + math.pi) % _TWO_PI - math.pi
+
+
+def _nan(v):
+    return math.nan if v is None else float(v)
 
 
 class RunningHeadingError:
@@ -66,10 +89,22 @@ class RunningHeadingError:
         aligned: the two headings come on two topics, whose callbacks an executor runs in
         no fixed order, so the reference samples of the last ``lag_s`` are kept (at least
         eight), not a fixed number of them.
+    latency_window_s : float
+        The latency is estimated on the samples of the last this long (of either heading's
+        latest stamp): the cost of a summary is linear in them.
     """
 
-    def __init__(self, max_gap_s=5.0, window_s=600.0, lag_s=30.0):
+    def __init__(self, max_gap_s=5.0, window_s=600.0, lag_s=30.0, latency_window_s=3600.0):
+        self.max_gap_s = float(max_gap_s)
+        self.window_s = float(window_s)
         self.max_gap_ns = int(round(float(max_gap_s) * _NS))
+        self.hold_ns = int(round(float(latency_window_s) * _NS))
+        # the samples of the last latency_window_s, as sent (headings in rad, not
+        # unwrapped): stamps (ns) and headings of the gyrocompass and of the reference
+        self.held_gyro = (deque(), deque())
+        self.held_ref = (deque(), deque())
+        self._fit = None  # the last heading_latency result, None: to be redone
+        self._fit_ok = False
         self.lag_ns = int(round(float(lag_s) * _NS))
         self.stats = ChannelStatistics(window_s=window_s)
         self.ref = deque()  # (t_ns, heading rad, unwrapped), the last lag_s of them
@@ -78,9 +113,6 @@ class RunningHeadingError:
         self.received = 0  # messages of both topics
         self.t0_ns = None
         self._buf_t, self._buf_e = [], []
-        # regression sums of e on r (the heading rate): n, r, e, rr, re, ee
-        self._s = [0, 0.0, 0.0, 0.0, 0.0, 0.0]
-        self._shift = None  # first difference (the sums are of e - shift)
 
     def add_reference(self, t_ns, yaw_rad):
         """A reference heading (its Imu's yaw, REP-103)."""
@@ -88,13 +120,14 @@ class RunningHeadingError:
         yaw_rad = float(yaw_rad)
         if yaw_rad != yaw_rad:
             return
-        h = math.pi / 2.0 - yaw_rad
+        h = sent = math.pi / 2.0 - yaw_rad
         if self.ref:
             t_last, h_last = self.ref[-1]
             if t_ns <= t_last:
                 return
             h = h_last + _wrap(h - h_last)
         self.ref.append((t_ns, h))
+        self._hold(self.held_ref, t_ns, sent)
         while len(self.ref) > 8 and self.ref[0][0] < t_ns - self.lag_ns:
             self.ref.popleft()
         self._align()
@@ -109,8 +142,20 @@ class RunningHeadingError:
         if self.pending and t_ns <= self.pending[-1][0]:
             self.unaligned += 1
             return
-        self.pending.append((t_ns, math.pi / 2.0 - yaw_rad))
+        hg = math.pi / 2.0 - yaw_rad
+        self.pending.append((t_ns, hg))
+        self._hold(self.held_gyro, t_ns, hg)
         self._align()
+
+    def _hold(self, held, t_ns, h):
+        held[0].append(t_ns)
+        held[1].append(h)
+        self._fit = None
+        cut = t_ns - self.hold_ns
+        for ts, hs in (self.held_gyro, self.held_ref):
+            while ts and ts[0] < cut:
+                ts.popleft()
+                hs.popleft()
 
     def _slope(self, i):
         r = self.ref
@@ -166,17 +211,37 @@ class RunningHeadingError:
     def _take(self, t_ns, e, rate):
         if self.t0_ns is None:
             self.t0_ns = t_ns
-            self._shift = e
         self._buf_t.append((t_ns - self.t0_ns) / _NS)
         self._buf_e.append(e)
-        x = e - self._shift
-        s = self._s
-        s[0] += 1
-        s[1] += rate
-        s[2] += x
-        s[3] += rate * rate
-        s[4] += rate * x
-        s[5] += x * x
+
+    def held_arrays(self):
+        """``(t_gyro_s, heading_gyro, t_ref_s, heading_ref)`` of the samples held, the
+        stamps from the earlier first stamp of the two (as ``gyro-errors identify`` takes a
+        log's): what :func:`~gyro_nodes.core.heading_error.heading_latency` is given."""
+        (gt, gh), (rt, rh) = self.held_gyro, self.held_ref
+        tg = np.fromiter(gt, dtype=np.int64, count=len(gt))
+        tr = np.fromiter(rt, dtype=np.int64, count=len(rt))
+        t0 = int(min(tg[:1].tolist() + tr[:1].tolist()))
+        return (
+            (tg - t0) * 1e-9,
+            np.fromiter(gh, dtype=float, count=len(gh)),
+            (tr - t0) * 1e-9,
+            np.fromiter(rh, dtype=float, count=len(rh)),
+        )
+
+    def latency(self):
+        """:func:`~gyro_nodes.core.heading_error.heading_latency` of the samples held
+        (None while too few), redone only when a sample came since the last call."""
+        if self._fit is None:
+            self._fit = False
+            if self.held_gyro[0] and self.held_ref[0]:
+                try:
+                    self._fit = heading_latency(
+                        *self.held_arrays(), max_gap_s=self.max_gap_s, window_s=self.window_s
+                    )
+                except ParameterError:  # fewer than 20 gyrocompass samples inside
+                    pass
+        return self._fit or None
 
     def summary(self):
         """``{field: value}`` of :data:`HEADING_ERROR_FIELDS` (nan where undefined)."""
@@ -196,16 +261,16 @@ class RunningHeadingError:
             'latency_s': nan,
             'corrected_std': nan,
             'corr_rate': nan,
+            'latency_ci95_low': nan,
+            'latency_ci95_high': nan,
+            'latency_samples': 0,
         }
-        n, sr, se, srr, sre, see = self._s
-        if n >= 3:
-            vr = srr / n - (sr / n) ** 2
-            ve = see / n - (se / n) ** 2
-            cov = sre / n - sr * se / (n * n)
-            if vr > 0:
-                slope = cov / vr
-                out['latency_s'] = -slope
-                out['corrected_std'] = math.sqrt(max(ve - slope * cov, 0.0) * n / (n - 1))
-                if ve > 0:
-                    out['corr_rate'] = cov / math.sqrt(vr * ve)
+        fit = self.latency()
+        if fit is not None:
+            out['latency_s'] = fit['latency_s']
+            out['corrected_std'] = _nan(fit['latency_corrected']['std'])
+            out['corr_rate'] = _nan(fit['corr_rate'])
+            out['latency_ci95_low'] = _nan(fit['latency_ci95_low'])
+            out['latency_ci95_high'] = _nan(fit['latency_ci95_high'])
+            out['latency_samples'] = fit['samples']
         return out
