@@ -75,6 +75,22 @@ def _bag_messages(bag):
     return out
 
 
+def _bag_record(bag, topic='/motion_sensor/params'):
+    """The text of the bag's motion sensor record (exactly one) and its log time."""
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from msgs_util import BagReader
+
+    with BagReader(bag) as r:
+        types = {t.name: (t.type, t.qos_profiles) for t in r.topics()}
+        msgs = list(r.read_raw([topic]))
+    assert types[topic][0] == 'std_msgs/msg/String', types
+    assert types[topic][1][0]['durability'] == 'transient_local'  # latched, as the node's
+    assert len(msgs) == 1
+    return deserialize_message(bytes(msgs[0].data), String).data, msgs[0].log_time_ns
+
+
 def test_import_writes_the_topics_and_counts(tmp_path, capsys):
     log = _log(tmp_path / 'seapath.log')
     bag = tmp_path / 'bag'
@@ -96,6 +112,26 @@ def test_import_writes_the_topics_and_counts(tmp_path, capsys):
     expected = np.radians(np.round(3.0 * np.sin(2 * np.pi * np.arange(600) * 0.2 / 10.0), 2))
     np.testing.assert_allclose(angle, expected, atol=1e-12)
     assert np.isnan(rate[0]) and np.isfinite(rate[1:]).all()
+    # the motion sensor's record: how the stamps were made (the default: the logger's
+    # receive stamp, no latency), at the bag's first stamp
+    from gyro_nodes.pipeline.param_records import parse_params_record
+
+    text, log_ns = _bag_record(bag)
+    rec = parse_params_record(text)
+    assert rec.kind == 'motion_sensor' and rec.node == '/motion_sensor'
+    assert rec.params == {
+        'source_kind': 'file',
+        'stamp': 'receive',
+        'latency_s': 0.0,
+        'allow_missing_checksum': False,
+        'gyrocompass_talkers': ['HE'],
+        'frame_id': 'base_link',
+        'cycle_s': 0.5,
+        'device_max_age_s': 2.0,
+    }
+    assert rec.record['sources'] == [f'file://{log}']
+    first = nmea_log.read_logs([log]).topics
+    assert log_ns == min(int(t[0]) for t, _ in first.values())
     # a bag is refused over an existing one, a missing file by name
     assert main(['import', str(log), '--out', str(bag)]) == 2
     assert main(['import', str(tmp_path / 'nope'), '--out', str(tmp_path / 'b2')]) == 2
@@ -106,18 +142,26 @@ def test_the_bag_holds_the_bytes_the_node_publishes(
     tmp_path, ros_context, events_executor, spin_until, unique_topic
 ):
     """One code path: the node on ``file://`` (speed 0) and ``import`` of the same file
-    give the same messages, byte for byte, on every topic."""
+    give the same messages, byte for byte, on every topic, and the same record of their
+    settings (the node's latched ``motion_sensor/params``, the bag's), character for
+    character."""
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
+    from std_msgs.msg import String
 
-    from gyro_nodes.nodes._common import QOS_DATA
+    from gyro_nodes.nodes._common import QOS_DATA, QOS_LATCHED
     from gyro_nodes.nodes.motion_sensor import MotionSensorNode
 
     log = _log(tmp_path / 'seapath.log', n=200)
     bag = tmp_path / 'bag'
-    nmea_log.import_logs([log], bag, latency_s=0.125)
+    settings = dict(latency_s=0.125, gyrocompass_talkers=('HE',), allow_missing_checksum=True)
+    nmea_log.import_logs([log], bag, **settings)
     want = _bag_messages(bag)
+    assert want.pop('motion_sensor/params')  # the record: compared below, as text
     ns = f'/{unique_topic}'
+    # the same import under the node's namespace: the record names the same node
+    nmea_log.import_logs([log], tmp_path / 'bag_ns', namespace=unique_topic, **settings)
+    text, _ = _bag_record(tmp_path / 'bag_ns', f'{ns}/motion_sensor/params')
     tap = Node('tap', context=ros_context, namespace=ns)
     got = {t: [] for t in want}
     for topic in want:
@@ -130,9 +174,14 @@ def test_the_bag_holds_the_bytes_the_node_publishes(
             param('source', f'file://{log}'),
             param('speed', 0.0),
             param('latency_s', 0.125),
+            param('gyrocompass_talkers', 'HE'),
+            param('allow_missing_checksum', True),
         ],
     )
     events_executor.add_node(node)
+    # latched: a subscriber that comes after the node still gets its record
+    records = []
+    tap.create_subscription(String, 'motion_sensor/params', records.append, QOS_LATCHED)
     assert spin_until(
         events_executor,
         lambda: node.finished and all(len(got[t]) == len(want[t]) for t in want),
@@ -140,6 +189,8 @@ def test_the_bag_holds_the_bytes_the_node_publishes(
     ), ({t: len(v) for t, v in got.items()}, node.reader.counts.as_dict())
     for topic in want:
         assert [bytes(m) for m in got[topic]] == want[topic], topic
+    assert spin_until(events_executor, lambda: records, 10.0)
+    assert [r.data for r in records] == [text] == [node.record]
 
 
 def test_rate_not_provided_is_an_angle_only_record(tmp_path, capsys):
@@ -163,9 +214,22 @@ def test_rate_not_provided_is_an_angle_only_record(tmp_path, capsys):
         'gyrocompass',
     }
     assert all(r['theory_source'] == 'identified' for r in doc['summaries'].values())
+    # the bag's motion sensor record: how the stamps were made, in the replay and its bag
+    assert doc['sensors']['/motion_sensor']['stamps'] == 'receive time minus latency_s 0 s'
+    assert doc['sensors']['/motion_sensor']['params']['stamp'] == 'receive'
+    assert _bag_record(tmp_path / 'out')[0] == _bag_record(bag)[0]
     assert main(['report', str(bag), '--out', str(tmp_path / 'rep'), '--json']) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep['kind'] == 'roll'
+    assert rep['sensors'] == {
+        '/motion_sensor': {
+            k: doc['sensors']['/motion_sensor'][k] for k in ('stamps', 'params', 'sources')
+        }
+    }
+    assert any(
+        n.startswith('motion sensor /motion_sensor: stamps receive time minus')
+        for n in rep['notes']
+    )
     # the record's verdict: every channel, predicted (with its interval) beside the replay
     rows = {r['name']: r for r in rep['verdict'] if r['level'] == 'replay'}
     assert set(rows) == set(doc['summaries'])
@@ -216,9 +280,10 @@ def test_bag_player_plays_the_imported_bag(
     tmp_path, ros_context, events_executor, spin_until, unique_topic
 ):
     """bag_player takes an imported bag as any other: every message of the three topics,
-    as recorded. Cost: 600 messages at 100x (0.4 s)."""
+    as recorded, and the motion sensor's record. Cost: 600 messages at 100x (0.4 s)."""
     from rclpy.node import Node
     from sensor_msgs.msg import Imu
+    from std_msgs.msg import String
 
     from gyro_nodes.nodes._common import QOS_DATA
     from gyro_nodes.nodes.bag_player import BagPlayerNode
@@ -227,7 +292,7 @@ def test_bag_player_plays_the_imported_bag(
     bag = tmp_path / 'bag'
     nmea_log.import_logs([log], bag)
     want = _bag_messages(bag)
-    topics = ('/roll/imu', '/heading/gyrocompass', '/heading/reference')
+    topics = ('/roll/imu', '/heading/gyrocompass', '/heading/reference', '/motion_sensor/params')
     player = BagPlayerNode(
         context=ros_context,
         autostart=False,
@@ -241,7 +306,11 @@ def test_bag_player_plays_the_imported_bag(
     got = {t.strip('/'): [] for t in topics}
     for t in topics:
         tap.create_subscription(
-            Imu, f'/{unique_topic}{t}', got[t.strip('/')].append, QOS_DATA, raw=True
+            String if t.endswith('/params') else Imu,
+            f'/{unique_topic}{t}',
+            got[t.strip('/')].append,
+            QOS_DATA,
+            raw=True,
         )
     for n in (player, tap):
         events_executor.add_node(n)

@@ -134,6 +134,10 @@ def test_udp_datagrams_of_several_sentences(
 def test_file_source_at_its_stamps_and_device_time(
     ros_context, events_executor, spin_until, unique_topic, tmp_path
 ):
+    from std_msgs.msg import String
+
+    from gyro_nodes.nodes._common import QOS_LATCHED
+    from gyro_nodes.pipeline.param_records import parse_params_record
     from gyro_nodes.sensors.nmea import parse_iso_stamp_ns
 
     if S330.is_file():
@@ -164,6 +168,16 @@ def test_file_source_at_its_stamps_and_device_time(
         else:  # the cycle's ZDA, before the logger received the PSXN,23
             assert all(0 < e - g < 1_000_000_000 for e, g in zip(expected, got))
         assert node.status()[4]['stamp'] == stamp
+        # the stamp mode is recorded: the latched record, taken by a subscriber that came
+        # after the whole file was read
+        records = []
+        tap.node.create_subscription(String, 'motion_sensor/params', records.append, QOS_LATCHED)
+        assert spin_until(events_executor, lambda: records, 10.0)
+        rec = parse_params_record(records[0].data)
+        assert rec.kind == 'motion_sensor' and rec.node == f'{ns}/motion_sensor'
+        assert rec.params['stamp'] == stamp and rec.params['latency_s'] == latency
+        assert rec.params['source_kind'] == 'file'
+        assert rec.record['sources'] == [f'file://{path}'] and len(records) == 1
         events_executor.remove_node(node)
         node.destroy_node()
 

@@ -18,6 +18,9 @@ from gyro_nodes.pipeline.health import InputHealth
 from gyro_nodes.pipeline.param_records import (
     GROUPS,
     ChangeQueue,
+    describe_stamps,
+    motion_sensor_params,
+    motion_sensor_record_json,
     override_values,
     params_record_json,
     parse_params_record,
@@ -44,6 +47,30 @@ def test_params_record_round_trip_writes_nan_as_null():
         parse_params_record('{"node": "/x", "params": {}}')
     with pytest.raises(ValueError, match='kind'):
         params_record_json('/x', 'sextant', {}, seq=0, after_ns=None)
+    with pytest.raises(ValueError, match='kind instrument or error_estimator or motion_sensor'):
+        parse_params_record('{"node": "/x", "kind": "sextant", "params": {}}')
+
+
+def test_the_motion_sensor_record_says_how_its_stamps_were_made():
+    """The ``motion_sensor`` kind: its settings from the node's parameters (talkers as a
+    comma-separated string) or from ``import``'s (a sequence) are one dict, and the stamp
+    mode reads back in words. The node and the bag: tests/test_nmea_import.py."""
+    settings = dict(latency_s=0.25, allow_missing_checksum=True, frame_id='imu',
+                    cycle_s=0.5, device_max_age_s=2.0)
+    text = motion_sensor_record_json('/ship/motion_sensor', ['udp://127.0.0.1:10110'],
+                                     stamp='receive', gyrocompass_talkers='HE, HC', **settings)
+    rec = parse_params_record(text)
+    assert rec.kind == 'motion_sensor' and rec.node == '/ship/motion_sensor'
+    assert rec.seq == 0 and rec.after_ns is None and rec.changed == ()
+    assert rec.params == {'source_kind': 'udp', 'stamp': 'receive', 'latency_s': 0.25,
+                          'allow_missing_checksum': True, 'gyrocompass_talkers': ['HE', 'HC'],
+                          'frame_id': 'imu', 'cycle_s': 0.5, 'device_max_age_s': 2.0}
+    assert rec.record['sources'] == ['udp://127.0.0.1:10110']
+    assert describe_stamps(rec.params) == 'receive time minus latency_s 0.25 s'
+    device = motion_sensor_params(['file://a.log', 'file://b.log'], stamp='device',
+                                  gyrocompass_talkers=('HE',), **settings)
+    assert device['source_kind'] == 'file' and device['gyrocompass_talkers'] == ['HE']
+    assert describe_stamps(device) == "the device's UTC (ZDA/GGA of the cycle)"
 
 
 def test_a_file_value_of_a_group_makes_the_recorded_alternatives_not_given():

@@ -98,6 +98,7 @@ def _table(result):
     lines += ['', 'theory:'] + _origin_lines(result.theory_origin or {})
     lines += ['', 'parameters (start values; from the bag, the parameter file or the defaults):']
     lines += _params_lines(result.params)
+    lines += _sensor_lines(result.sensors)
     speed = result.roll_s / result.seconds if result.seconds > 0 else math.inf
     lines += ['', f'{result.roll_messages} roll messages, {result.roll_s:.0f} s of roll in '
               f'{result.seconds:.2f} s ({speed:.0f} x real time); wrote '
@@ -156,6 +157,17 @@ def _params_lines(params):
     return lines
 
 
+def _sensor_lines(sensors):
+    """The motion sensors' records: how the roll's stamps were made."""
+    lines = ['', 'motion sensor (recorded in the bag):'] if sensors else []
+    for node, d in sensors.items():
+        p = d['params']
+        lines.append(f'  {node}  stamps: {d["stamps"]}; source {", ".join(d["sources"])}; '
+                     f'gyrocompass talkers {",".join(p.get("gyrocompass_talkers") or [])}; '
+                     f'checksum {"optional" if p.get("allow_missing_checksum") else "required"}')
+    return lines
+
+
 def _fmt_value(v):
     if isinstance(v, float):
         return 'nan' if math.isnan(v) else f'{v:.6g}'
@@ -201,7 +213,8 @@ def run(args):
                'theory_origin': result.theory_origin,
                'params': {node: {'values': {k: _jsonable(v) for k, v in d['values'].items()},
                                  'sources': d['sources'], 'changes': d['changes']}
-                          for node, d in result.params.items()}}
+                          for node, d in result.params.items()},
+               'sensors': result.sensors}
         print(json.dumps(_jsonable(doc), allow_nan=False))
     else:
         print(_table(result))

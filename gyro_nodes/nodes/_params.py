@@ -360,10 +360,11 @@ class ParamsRecordPublisher:
     """``<node>/params``: the node's parameters as a latched JSON record, on every change.
 
     See :mod:`gyro_nodes.pipeline.param_records` for the record. ``extra()`` gives the record's
-    top-level keys beyond the parameters, ``after()`` its ``after_ns``.
+    top-level keys beyond the parameters, ``after()`` its ``after_ns``, ``params()`` its
+    parameters (default: every value of ``table``).
     """
 
-    def __init__(self, node, kind, table, extra=None, after=None):
+    def __init__(self, node, kind, table, extra=None, after=None, params=None):
         # ROS messages: only when a record publisher is made
         from std_msgs.msg import String
 
@@ -375,6 +376,7 @@ class ParamsRecordPublisher:
         self.table = table
         self._extra = extra or dict
         self._after = after or (lambda: None)
+        self._params = params or (lambda: self.table.values)
         self._string = String
         self.seq = 0
         self.pub = node.create_publisher(String, f'{node.get_name()}/params', QOS_LATCHED)
@@ -388,7 +390,7 @@ class ParamsRecordPublisher:
         text = params_record_json(
             self.node.get_fully_qualified_name(),
             self.kind,
-            self.table.values,
+            self._params(),
             seq=self.seq,
             after_ns=self._after(),
             changed=changed,

@@ -24,6 +24,14 @@ Reads attitude and heading sentences (:mod:`gyro_nodes.sensors`: ``PSXN,20/22/23
 ``heading/reference`` (sensor_msgs/Imu)
     The other talkers' headings (the INS's ``$INHDT``), the same way: the reference that
     the gyrocompass's measured error is taken against.
+``<node name>/params`` (std_msgs/String JSON, latched; ``motion_sensor/params``)
+    The record of the settings that shape the samples (the source's kind, the stamp mode,
+    ``latency_s``, ``allow_missing_checksum``, the gyrocompass talkers, ``frame_id``,
+    ``cycle_s``, ``device_max_age_s``) and the ``source`` URL, published once at start-up
+    (every parameter is read-only): kind ``motion_sensor`` of
+    :mod:`gyro_nodes.pipeline.param_records`, the record ``gyro-errors import`` writes into
+    its bag, so that a bag recorded from the node (``bag_extra_topics`` of the error
+    estimator) or imported says how its stamps were made.
 ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), at ``publish_hz``
     One status: every line counted by outcome and reject reason (``lines = accepted +
     ignored + rejected``), the samples by quality, what was published, the source's
@@ -31,10 +39,10 @@ Reads attitude and heading sentences (:mod:`gyro_nodes.sensors`: ``PSXN,20/22/23
     for ``stale_s`` (before the first, a silent port, an unplugged cable), WARN when lines
     were rejected or samples of reduced quality came in the last period, else OK.
 
-Stamps (``stamp``, recorded on ``/diagnostics``): ``receive`` (default) is the receive time
-(the wall clock at the read; for a logger file, the logger's stamp) minus the fixed
-``latency_s``; ``device`` is the cycle's ``ZDA``/``GGA`` UTC (a sample without one is not
-published and is counted, ``dropped_no_device_time``).
+Stamps (``stamp``, recorded in ``motion_sensor/params`` and on ``/diagnostics``):
+``receive`` (default) is the receive time (the wall clock at the read; for a logger file,
+the logger's stamp) minus the fixed ``latency_s``; ``device`` is the cycle's ``ZDA``/``GGA``
+UTC (a sample without one is not published and is counted, ``dropped_no_device_time``).
 
 A logger file is replayed at its own stamps times ``speed`` (0: as fast as the node takes
 it); the executable exits at its end. Every parameter is read-only (a new source is a new
@@ -50,6 +58,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
+from gyro_nodes.pipeline.param_records import motion_sensor_params
 from gyro_nodes.sensors.imu import (
     STAMP_MODES,
     attitude_imu_values,
@@ -61,7 +70,7 @@ from msgs_util.cdr import ImuCodec
 from msgs_util.diagnostics import Status, serialize_diagnostic_array
 
 from ._common import QOS_DATA, ROLL_IMU, run
-from ._params import ParameterTable, Spec, float_spec
+from ._params import ParameterTable, ParamsRecordPublisher, Spec, float_spec
 from .nmea_sources import make_source, parse_source
 
 __all__ = [
@@ -243,6 +252,23 @@ class MotionSensorNode(Node):
         self._steady = steady
         self.create_timer(_POLL_S, self.take_in, clock=steady)
         self.create_timer(1.0 / v['publish_hz'], self.publish_diagnostics, clock=steady)
+        self._record = ParamsRecordPublisher(
+            self,
+            'motion_sensor',
+            self._table,
+            params=lambda: motion_sensor_params(
+                [v['source']],
+                stamp=v['stamp'],
+                latency_s=v['latency_s'],
+                allow_missing_checksum=v['allow_missing_checksum'],
+                gyrocompass_talkers=talkers,
+                frame_id=v['frame_id'],
+                cycle_s=v['cycle_s'],
+                device_max_age_s=v['device_max_age_s'],
+            ),
+            extra=lambda: {'sources': [v['source']]},
+        )
+        self.record = self._record.publish()
         self.get_logger().info(
             f'source {v["source"]}, stamp {v["stamp"]} (latency_s {v["latency_s"]})'
         )

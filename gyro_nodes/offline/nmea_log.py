@@ -15,7 +15,10 @@ gives per topic the stamps and the 37 doubles of each ``sensor_msgs/Imu``
     other true headings (the INS's ``$INHDT``).
 
 :func:`write_log_bag` writes them as a suite bag (log time = stamp; the files, the stamp
-mode, the latency and every file's line counts in the bag's metadata), which ``replay``,
+mode, the latency and every file's line counts in the bag's metadata; the record of the
+motion sensor's settings, stamp mode first, on ``<namespace>/motion_sensor/params`` as the
+node publishes it: :func:`gyro_nodes.pipeline.param_records.motion_sensor_record_json`),
+which ``replay``,
 ``identify``, ``report`` and ``bag_player`` take as any bag of roll; the same bytes as the
 node publishes from the same file (``tests/test_nmea_import.py``).
 :func:`read_log_record` gives the roll of logger files as ``(t_s, angle, rate)`` (rate None
@@ -42,7 +45,7 @@ from ..sensors.imu import (
 )
 from ..sensors.nmea import parse_iso_stamp_ns
 from ..sensors.reader import MotionReader
-from .topics import IMU, QOS_DATA, chunk_ns, qos
+from .topics import IMU, QOS_DATA, QOS_LATCHED, STRING, chunk_ns, qos
 
 __all__ = [
     'ATTITUDE_TOPIC',
@@ -81,6 +84,9 @@ class ImportedLog:
         Samples without a device time (``stamp='device'`` only): not written.
     stamp : str
     latency_s : float
+    settings : dict
+        The reader's other settings (``allow_missing_checksum``, ``gyrocompass_talkers``,
+        ``cycle_s``, ``device_max_age_s``), for the bag's motion sensor record.
     """
 
     paths: list
@@ -89,6 +95,7 @@ class ImportedLog:
     dropped_no_device_time: int = 0
     stamp: str = 'receive'
     latency_s: float = 0.0
+    settings: dict = field(default_factory=dict)
 
     def metadata(self):
         """The bag's ``custom_data`` (strings): the import's settings and counts."""
@@ -175,6 +182,12 @@ def read_logs(
     device = stamp == 'device'
     latency_ns = int(round(latency_s * _NS))
     log = ImportedLog(paths, stamp=stamp, latency_s=latency_s)
+    log.settings = {
+        'allow_missing_checksum': allow_missing_checksum,
+        'gyrocompass_talkers': tuple(gyrocompass_talkers),
+        'cycle_s': cycle_s,
+        'device_max_age_s': device_max_age_s,
+    }
     readers = [
         MotionReader(
             allow_missing_checksum=allow_missing_checksum,
@@ -224,9 +237,14 @@ def write_log_bag(out, log, *, frame_id='base_link', namespace='', chunk_s=10.0)
     of its topics, log time = stamp, in chunks of ``chunk_s`` of log time (10 s: a bag
     written at once needs no 1 s chunks of a recorder, and its writing costs a third of
     theirs). Returns ``{topic: messages}``."""
+    # rclpy's String: loaded only when a bag is written
+    from std_msgs.msg import String
+
     # msgs_util (0.4 s): loaded when a bag is read or written
-    from msgs_util import BagWriter
+    from msgs_util import BagWriter, serialize_message
     from msgs_util.cdr import ImuCodec
+
+    from ..pipeline.param_records import motion_sensor_record_json
 
     if ATTITUDE_TOPIC not in log.topics:
         raise ParameterError(
@@ -243,6 +261,18 @@ def write_log_bag(out, log, *, frame_id='base_link', namespace='', chunk_s=10.0)
     with BagWriter(
         out, chunk_duration_ns=chunk_ns(chunk_s), fsync=False, custom_data=log.metadata()
     ) as bag:
+        # the motion sensor's record, as the node publishes it, at the first stamp
+        record = motion_sensor_record_json(
+            f'{ns}/motion_sensor',
+            [f'file://{p}' for p in log.paths],
+            stamp=log.stamp,
+            latency_s=log.latency_s,
+            frame_id=frame_id,
+            **log.settings,
+        )
+        bag.add_topic(f'{ns}/motion_sensor/params', STRING, [qos(QOS_LATCHED)])
+        t0 = min(int(t[0]) for t, _ in log.topics.values())
+        bag.write(f'{ns}/motion_sensor/params', serialize_message(String(data=record)), t0)
         batches = []
         for topic, (t, v) in log.topics.items():
             name = f'{ns}/{topic}'

@@ -45,6 +45,7 @@ This module imports rclpy only to serialize the few diagnostics messages.
 """
 
 import functools
+import json
 import math
 import os
 import time
@@ -65,6 +66,7 @@ from ..pipeline import (
 )
 from ..pipeline.param_records import (
     ESTIMATOR_SETTINGS,
+    describe_stamps,
     params_record_json,
     rebuild_input,
     same_values,
@@ -144,6 +146,10 @@ class ReplayResult:
         Node -> ``{'values', 'sources', 'changes'}``: the start values of its parameters,
         where each came from (``bag``, ``file``, ``default``, ``command line``) and the number
         of changes replayed.
+    sensors : dict
+        Node -> ``{'params', 'sources', 'stamps', 'records'}`` of every motion sensor
+        record of the bag (:mod:`gyro_nodes.pipeline.param_records`: how its stamps were
+        made, ``stamps`` in words), the last one's; the records are copied into ``out``.
     stopped : str or None
         The signal that stopped the replay early (``'SIGTERM'``), None if it ran to the end.
     theory_origin : dict
@@ -160,6 +166,7 @@ class ReplayResult:
     out: str
     theory: dict = None     # '<ns>/<model>/<channel>' -> theory_source, predicted_std, ...
     params: dict = field(default_factory=dict)
+    sensors: dict = field(default_factory=dict)
     stopped: str = None
     theory_origin: dict = None  # ship namespace -> replay_identified.origin()
 
@@ -369,6 +376,7 @@ class ReplayPlan:
     recorded: dict              # ship namespace -> the recorded identifications it follows
     refused_ids: dict
     by_params: dict = field(default_factory=dict)   # roll/params topic -> _Ship
+    sensors: dict = field(default_factory=dict)     # node -> [(log_ns, motion sensor record)]
 
 
 def plan_replay(reader, params, *, imu_topic=None, axis=None, models=None, roll=None,
@@ -394,8 +402,10 @@ def plan_replay(reader, params, *, imu_topic=None, axis=None, models=None, roll=
             plan_roll(reader, ship, params, roll, axis or next(iter(ship.axes.values()), 'x'),
                       identify=ship.ns not in recorded)
     _plan_settings_changes(estimator, ships, est_plan, est_changes)
+    sensors = {n: recs for n, recs in records.items() if recs[0][1].kind == 'motion_sensor'}
     return ReplayPlan(ships, estimator, est_node, plans, est_changes, period_ns, recorded,
-                      refused_ids, {s.params_topic: s for s in ships.values() if s.params_topic})
+                      refused_ids, {s.params_topic: s for s in ships.values() if s.params_topic},
+                      sensors)
 
 
 def plan_estimator(records, params, publish_hz):
@@ -491,6 +501,7 @@ def declare_topics(output, reader, plan, copy_input):
     ships, estimator = plan.ships, plan.estimator
     with output.writer.adding_topics():  # one metadata.yaml for all (BagWriter)
         _write_records(output, reader, ships, plan.plans, plan.est_node)
+        _copy_sensor_records(output, reader, plan.sensors)
         for rec in {r.topic: r for r in plan.recorded.values()}.values():   # as recorded
             output.topic(rec.topic, STRING, _qos_of(reader, rec.topic, QOS_LATCHED))
             output.add(rec.topic, [t for t, _ in rec.raw], [d for _, d in rec.raw])
@@ -583,11 +594,39 @@ def summarize(plan, state, output, summaries, seconds, stop, reidentify):
                         'changes': len(p.changes)} for node, p in plan.plans.items()}
     return ReplayResult(summaries, instruments, state['count'], dict(output.written), seconds,
                         roll_s, os.fspath(output.writer.path), replay_theory(ships, summaries),
-                        params=described,
+                        params=described, sensors=_sensors(plan.sensors),
                         stopped=stop.name if stop is not None and stop.requested else None,
                         theory_origin={s.ns or '/': origin(s, plan.recorded, reidentify,
                                                           plan.refused_ids)
                                        for s in ships.values()})
+
+
+def _sensors(sensors):
+    """``ReplayResult.sensors``: the last record of each motion sensor."""
+    out = {}
+    for node, recs in sensors.items():
+        rec = recs[-1][1]
+        out[node] = {'params': dict(rec.params), 'sources': list(rec.record.get('sources') or []),
+                     'stamps': describe_stamps(rec.params), 'records': len(recs)}
+    return out
+
+
+def _copy_sensor_records(output, reader, sensors):
+    """The motion sensors' records into the output as recorded (the same text at the same log
+    time), so that the replay's bag says how the roll's stamps were made."""
+    # rclpy: loaded only to (de)serialize, so start-up stays fast
+    from std_msgs.msg import String
+
+    # msgs_util: only when records are written
+    from msgs_util import serialize_message
+
+    for node, recs in sensors.items():
+        topic = f'{node}/params'
+        output.topic(topic, STRING, _qos_of(reader, topic, QOS_LATCHED))
+        output.add(topic, [t for t, _ in recs],
+                   [serialize_message(String(data=json.dumps(r.record, sort_keys=True,
+                                                             allow_nan=False)))
+                    for _, r in recs])
 
 
 def _values_change(ship, model, values):

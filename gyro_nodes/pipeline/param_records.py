@@ -1,4 +1,5 @@
-"""The ``<node>/params`` records: what determines an instrument's and the estimator's outputs.
+"""The ``<node>/params`` records: what determines an instrument's, the estimator's and the
+motion sensor's outputs.
 
 Every instrument node and the error estimator publish their parameters on ``<node>/params``
 (``std_msgs/String``, one JSON object, reliable, transient local, depth 1), at start-up and
@@ -14,6 +15,21 @@ the samples where they happened::
     {"node": "/error_estimator", "kind": "error_estimator", "seq": 0, "changed": [],
      "after_ns": {"roitenberg/gyropendulum": null, ...},
      "params": {"inputs": [...], "window_s": 600.0, "settle_s": 5.0, ...}}
+
+The ``motion_sensor`` node publishes one record at start-up (its parameters are read-only),
+and ``gyro-errors import`` writes the same record into the bag it makes (its log time the
+bag's first stamp): the settings that shape its data (:func:`motion_sensor_params`), above
+all how its stamps were made, so that a replay or a report of the bag can say it::
+
+    {"node": "/motion_sensor", "kind": "motion_sensor", "seq": 0, "after_ns": null,
+     "changed": [], "sources": ["file://NBP1406_s330-2014-08-01"],
+     "params": {"source_kind": "file", "stamp": "receive", "latency_s": 0.0,
+                "allow_missing_checksum": false, "gyrocompass_talkers": ["HE"],
+                "frame_id": "base_link", "cycle_s": 0.5, "device_max_age_s": 2.0}}
+
+``sources`` are the node's ``source`` URL, or ``file://`` and each logger file as the import
+was given it; the node's own pacing (``speed``, ``publish_hz``, ``stale_s``, the reconnect
+backoff) changes no sample and is not in it.
 
 ``seq`` counts the records of one process (0: the start values); ``nan`` (a parameter not
 given) is written ``null``. ``after_ns`` says where in the sample stream a change took
@@ -44,9 +60,14 @@ from .estimator import EstimatorInput
 __all__ = [
     'GROUPS',
     'ESTIMATOR_SETTINGS',
+    'MOTION_SENSOR_SETTINGS',
+    'KINDS',
     'ParamsRecord',
     'params_record_json',
     'parse_params_record',
+    'motion_sensor_params',
+    'motion_sensor_record_json',
+    'describe_stamps',
     'override_values',
     'ChangeQueue',
     'rebuild_input',
@@ -65,7 +86,12 @@ GROUPS = {
 #: The estimator parameters that shape its statistics (a change rebuilds every input).
 ESTIMATOR_SETTINGS = ('window_s', 'max_gap_s', 'settle_s', 'batch_factor')
 
-_KINDS = ('instrument', 'error_estimator')
+#: The motion sensor's settings that shape its samples (the record's ``params``).
+MOTION_SENSOR_SETTINGS = ('source_kind', 'stamp', 'latency_s', 'allow_missing_checksum',
+                          'gyrocompass_talkers', 'frame_id', 'cycle_s', 'device_max_age_s')
+
+#: The kinds of record.
+KINDS = ('instrument', 'error_estimator', 'motion_sensor')
 
 
 def _encode(value):
@@ -83,17 +109,17 @@ def params_record_json(node, kind, params, *, seq, after_ns, changed=(), **extra
     ----------
     node : str
         Fully qualified node name.
-    kind : {'instrument', 'error_estimator'}
+    kind : {'instrument', 'error_estimator', 'motion_sensor'}
     params : dict
         Every parameter of the node's table (``nan``: not given).
     seq : int
     after_ns : int or None or dict
     changed : sequence of str
     **extra
-        More top-level keys (``model``, ``roll_params_topic``).
+        More top-level keys (``model``, ``roll_params_topic``, ``sources``).
     """
-    if kind not in _KINDS:
-        raise ValueError(f'kind should be one of {_KINDS}, got {kind!r}')
+    if kind not in KINDS:
+        raise ValueError(f'kind should be one of {KINDS}, got {kind!r}')
     rec = {'node': node, 'kind': kind, 'seq': int(seq), 'after_ns': after_ns,
            'changed': sorted(changed), 'params': {k: _encode(v) for k, v in params.items()}}
     rec.update(extra)
@@ -131,20 +157,75 @@ class ParamsRecord:
 def parse_params_record(text):
     """Parse a ``<node>/params`` record; raises ValueError if it is not one."""
     rec = json.loads(text)
-    if not isinstance(rec, dict) or rec.get('kind') not in _KINDS:
+    if not isinstance(rec, dict) or rec.get('kind') not in KINDS:
         raise ValueError('a params record should be a JSON object with kind '
-                         f'{" or ".join(_KINDS)}')
+                         f'{" or ".join(KINDS)}')
     params = rec.get('params')
     if not isinstance(params, dict) or not isinstance(rec.get('node'), str):
         raise ValueError('a params record needs node and params')
     params = {k: (math.nan if v is None else v) for k, v in params.items()}
     after = rec.get('after_ns')
-    if rec['kind'] == 'instrument':
+    if rec['kind'] in ('instrument', 'motion_sensor'):
         after = None if after is None else int(after)
     elif after is not None:
         after = {str(k): (None if v is None else int(v)) for k, v in dict(after).items()}
     return ParamsRecord(rec['node'], rec['kind'], rec.get('model'), int(rec.get('seq', 0)),
                         after, tuple(rec.get('changed') or ()), params, rec)
+
+
+def motion_sensor_params(sources, *, stamp, latency_s, allow_missing_checksum,
+                         gyrocompass_talkers, frame_id, cycle_s, device_max_age_s):
+    """The ``params`` of a motion sensor's record (:data:`MOTION_SENSOR_SETTINGS`).
+
+    Parameters
+    ----------
+    sources : sequence of str
+        Source URLs (``udp://``, ``tcp://``, ``serial://``, ``file://``): ``source_kind`` is
+        their scheme (``'file'``, ...; several kinds joined by ``+``).
+    stamp : {'receive', 'device'}
+    latency_s : float
+    allow_missing_checksum : bool
+    gyrocompass_talkers : str or sequence of str
+        Talker ids (a comma-separated string, as the node's parameter, or a sequence).
+    frame_id : str
+    cycle_s, device_max_age_s : float
+    """
+    if isinstance(gyrocompass_talkers, str):
+        gyrocompass_talkers = gyrocompass_talkers.split(',')
+    kinds = []
+    for src in sources:
+        kind = str(src).partition('://')[0]
+        if kind not in kinds:
+            kinds.append(kind)
+    return {
+        'source_kind': '+'.join(kinds),
+        'stamp': str(stamp),
+        'latency_s': float(latency_s),
+        'allow_missing_checksum': bool(allow_missing_checksum),
+        'gyrocompass_talkers': [t.strip() for t in gyrocompass_talkers if t.strip()],
+        'frame_id': str(frame_id),
+        'cycle_s': float(cycle_s),
+        'device_max_age_s': float(device_max_age_s),
+    }
+
+
+def motion_sensor_record_json(node, sources, **settings):
+    """The JSON text of a motion sensor's record (the module notes): node ``node``,
+    ``sources`` and the settings of :func:`motion_sensor_params`."""
+    return params_record_json(node, 'motion_sensor', motion_sensor_params(sources, **settings),
+                              seq=0, after_ns=None, sources=[str(s) for s in sources])
+
+
+def describe_stamps(params):
+    """How a motion sensor's record says its stamps were made, in words: ``'receive time
+    minus latency_s 0.125 s'`` or ``"the device's UTC (ZDA/GGA of the cycle)"``."""
+    stamp = params.get('stamp')
+    if stamp == 'device':
+        return "the device's UTC (ZDA/GGA of the cycle)"
+    if stamp == 'receive':
+        lat = params.get('latency_s')
+        return f'receive time minus latency_s {lat:g} s' if lat is not None else 'receive time'
+    return f'{stamp!r} (not a stamp mode of this version)'
 
 
 def override_values(values, overrides, groups=None):

@@ -169,6 +169,10 @@ class ReportData:
         Messages read.
     notes : list of str
         What the input lacks, said once for the page.
+    sensors : dict
+        Motion sensor node -> its record's JSON object (kind ``motion_sensor``,
+        :mod:`gyro_nodes.pipeline.param_records`: how the stamps were made), the last of the
+        bag's; for logger files, the reader's settings as ``import`` would record them.
     """
 
     source: str
@@ -180,6 +184,7 @@ class ReportData:
     messages: int = 0
     notes: list = field(default_factory=list)
     status: dict = field(default_factory=dict)
+    sensors: dict = field(default_factory=dict)
 
     def instruments(self):
         """``{(ns, model): [channel names]}`` of the channels, in order."""
@@ -320,6 +325,13 @@ def _load_logs(paths):
     ship.headings = read_log_headings(log)
     data.ships[''] = ship
     data.messages = int(sum(c['lines'] for c in log.counts.values()))
+    # the record import would write (the reader's settings: stamps, latency, talkers)
+    from ..pipeline.param_records import motion_sensor_record_json
+
+    rec = json.loads(motion_sensor_record_json(
+        '/motion_sensor', [f'file://{p}' for p in paths], stamp=log.stamp,
+        latency_s=log.latency_s, frame_id='base_link', **log.settings))
+    data.sensors[rec['node']] = rec
     return data
 
 
@@ -368,7 +380,10 @@ def _load_bag(path):
             rolls = imus
         params = {n for n, ty in types.items() if ty == _STRING and n.endswith('roll/params')}
         heads = [n for n in imus if n.endswith(('heading/gyrocompass', 'heading/reference'))]
-        wanted = set(stats_topics) | set(outputs) | set(rolls) | params | set(heads)
+        records = {n for n, ty in types.items() if ty == _STRING and n.endswith('/params')
+                   and n not in params}   # the nodes' records: the motion sensor's kept
+        wanted = (set(stats_topics) | set(outputs) | set(rolls) | params | set(heads)
+                  | records)
         if _DIAGNOSTICS in types.values():
             wanted |= {n for n, ty in types.items() if ty == _DIAGNOSTICS}
         raw = {n: ([], []) for n in wanted}
@@ -378,6 +393,7 @@ def _load_bag(path):
             lst[1].append(m.data)
         data.messages = sum(counts.get(n, 0) for n in wanted)
 
+    _fill_sensors(data, [raw[n][1] for n in sorted(records)])
     for topic in rolls:
         ns = _namespace(topic, 'roll/imu') if topic.endswith('roll/imu') else ''
         ship = Ship(ns, topic)
@@ -481,6 +497,25 @@ def _fill_headings(ship, raw, heads, ns, roll_topic):
         yaw = np.asarray(euler_angle(b.orientation, 'z'), dtype=float).reshape(-1)
         yaw = np.where(b.orientation_covariance[:, 8] > 0.0, np.nan, yaw)
         ship.headings[key] = (np.asarray(b.stamp_ns, dtype=np.int64), yaw)
+
+
+def _fill_sensors(data, payload_lists):
+    """The motion sensors' records (kind ``motion_sensor``) among the nodes' records."""
+    # rclpy: loaded only to (de)serialize, so start-up stays fast
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    # the records' format: only when a bag has records
+    from ..pipeline.param_records import parse_params_record
+
+    for payloads in payload_lists:
+        for payload in payloads:
+            try:
+                rec = parse_params_record(deserialize_message(bytes(payload), String).data)
+            except (ValueError, TypeError, KeyError):
+                continue  # the replay reports a bad record; the report needs this kind only
+            if rec.kind == 'motion_sensor':
+                data.sensors[rec.node] = rec.record
 
 
 def _fill_params(ship, payload):

@@ -63,6 +63,7 @@ class Report:
     notes: list = field(default_factory=list)
     seconds: float = 0.0
     files: list = field(default_factory=list)
+    sensors: dict = field(default_factory=dict)  # motion sensor node -> stamps, params
 
     def as_dict(self):
         return {'source': self.source, 'kind': self.kind,
@@ -70,7 +71,8 @@ class Report:
                 'figures': [{'key': f.key, 'title': f.title, 'file': f'{f.key}.png',
                              'numbers': dict(f.numbers), 'notes': f.notes}
                             for f in self.figures],
-                'notes': self.notes, 'seconds': self.seconds, 'files': self.files}
+                'notes': self.notes, 'seconds': self.seconds, 'files': self.files,
+                'sensors': self.sensors}
 
 
 def _num(x):
@@ -226,6 +228,21 @@ def _gyrocompass_note(gc):
             f"parameters: {gc['parameters_source']}")
 
 
+def _sensor(rec):
+    """A motion sensor's record for the report: its settings and its stamps in words."""
+    from ..pipeline.param_records import describe_stamps  # the records: only when present
+
+    params = dict(rec.get('params') or {})
+    return {'stamps': describe_stamps(params), 'params': params,
+            'sources': list(rec.get('sources') or [])}
+
+
+def _sensor_note(node, d):
+    p = d['params']
+    return (f"motion sensor {node}: stamps {d['stamps']}; source {', '.join(d['sources'])}; "
+            f"gyrocompass talkers {','.join(p.get('gyrocompass_talkers') or [])}")
+
+
 def build_report(data, param_file=None, overrides=None, design_limit=None, identify=None):
     """The verdict and the figures of ``data``.
 
@@ -248,6 +265,9 @@ def build_report(data, param_file=None, overrides=None, design_limit=None, ident
     """
     t0 = time.perf_counter()
     rep = Report(data.source, data.kind, notes=list(data.notes))
+    for node, rec in data.sensors.items():
+        rep.sensors[node] = _sensor(rec)
+        rep.notes.append(_sensor_note(node, rep.sensors[node]))
     if identify is None:
         identify = data.kind == 'roll'
     idents = {}
