@@ -103,8 +103,7 @@ class RunningHeadingError:
         # unwrapped): stamps (ns) and headings of the gyrocompass and of the reference
         self.held_gyro = (deque(), deque())
         self.held_ref = (deque(), deque())
-        self._fit = None  # the last heading_latency result, None: to be redone
-        self._fit_ok = False
+        self._fit = None  # the last heading_latency result (False: too few); None: redo
         self.lag_ns = int(round(float(lag_s) * _NS))
         self.stats = ChannelStatistics(window_s=window_s)
         self.ref = deque()  # (t_ns, heading rad, unwrapped), the last lag_s of them
