@@ -193,6 +193,54 @@ def test_the_bag_holds_the_bytes_the_node_publishes(
     assert [r.data for r in records] == [text] == [node.record]
 
 
+def test_a_live_run_records_the_motion_sensors_record(
+    tmp_path, ros_context, events_executor, spin_until, unique_topic
+):
+    """The way docs/sensors.md gives to keep the stamp mode of a live run: the error
+    estimator records ``motion_sensor/params`` (``bag_extra_topics``, type and latched QoS
+    from its publisher), and the bag's records (what ``replay`` reads) hold the node's
+    record as published. Cost: a 200-cycle file, about 2 s."""
+    from gyro_nodes.nodes.error_estimator import ErrorEstimatorNode
+    from gyro_nodes.nodes.motion_sensor import MotionSensorNode
+    from gyro_nodes.offline.params import bag_records
+    from msgs_util import BagReader
+
+    log = _log(tmp_path / 'seapath.log', n=200)
+    ns = f'/{unique_topic}'
+    bag = tmp_path / 'bag'
+    est = ErrorEstimatorNode(
+        context=ros_context,
+        namespace=ns,
+        parameter_overrides=[
+            param('inputs', ['gyrostabilizer/output']),
+            param('bag_path', str(bag)),
+            param('bag_extra_topics', ['motion_sensor/params']),
+            param('publish_hz', 0.01),  # nothing else written: its own record, then this
+        ],
+    )
+    assert est._bag.count == 1  # the estimator's own record
+    node = MotionSensorNode(
+        context=ros_context,
+        namespace=ns,
+        parameter_overrides=[
+            param('source', f'file://{log}'),
+            param('speed', 0.0),
+            param('stamp', 'device'),
+        ],
+    )
+    for n in (est, node):
+        events_executor.add_node(n)
+    assert spin_until(events_executor, lambda: est._extras[0].sub is not None, 10.0)
+    assert spin_until(events_executor, lambda: est._bag.count == 2, 10.0)
+    est.destroy_node()  # finishes the bag
+    events_executor.remove_node(est)
+    with BagReader(bag) as r:
+        records = bag_records(r, {t.name: t.type for t in r.topics()})
+    ((log_ns, rec),) = records[f'{ns}/motion_sensor']
+    assert rec.kind == 'motion_sensor' and rec.params['stamp'] == 'device'
+    assert json.dumps(rec.record, sort_keys=True, allow_nan=False) == node.record
+
+
 def test_rate_not_provided_is_an_angle_only_record(tmp_path, capsys):
     """A Seapath without ``PSXN,24``: ``angular_velocity_covariance[0] = -1`` in every
     message; read back as no rate (not 0), identified from the angle alone, and the bag
