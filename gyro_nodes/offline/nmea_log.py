@@ -18,9 +18,9 @@ gives per topic the stamps and the 37 doubles of each ``sensor_msgs/Imu``
 mode, the latency and every file's line counts in the bag's metadata; the record of the
 motion sensor's settings, stamp mode first, on ``<namespace>/motion_sensor/params`` as the
 node publishes it: :func:`gyro_nodes.pipeline.param_records.motion_sensor_record_json`),
-which ``replay``,
-``identify``, ``report`` and ``bag_player`` take as any bag of roll; the same bytes as the
-node publishes from the same file (``tests/test_nmea_import.py``).
+which ``replay``, ``identify``, ``report`` and ``bag_player`` take as any bag of roll; the
+same bytes and the same record as the node publishes from the same file
+(``tests/test_nmea_import.py``).
 :func:`read_log_record` gives the roll of logger files as ``(t_s, angle, rate)`` (rate None
 when no cycle sent one) for ``identify`` and ``report``, and :func:`read_log_headings` the
 two headings as arrays for the gyrocompass's measured error
@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import ParameterError
+from ..pipeline.param_records import motion_sensor_record_json
 from ..sensors.imu import (
     STAMP_MODES,
     attitude_imu_values,
@@ -243,8 +244,6 @@ def write_log_bag(out, log, *, frame_id='base_link', namespace='', chunk_s=10.0)
     # msgs_util (0.4 s): loaded when a bag is read or written
     from msgs_util import BagWriter, serialize_message
     from msgs_util.cdr import ImuCodec
-
-    from ..pipeline.param_records import motion_sensor_record_json
 
     if ATTITUDE_TOPIC not in log.topics:
         raise ParameterError(

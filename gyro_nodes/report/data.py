@@ -325,9 +325,10 @@ def _load_logs(paths):
     ship.headings = read_log_headings(log)
     data.ships[''] = ship
     data.messages = int(sum(c['lines'] for c in log.counts.values()))
-    # the record import would write (the reader's settings: stamps, latency, talkers)
+    # the records' format: only when logger files are read
     from ..pipeline.param_records import motion_sensor_record_json
 
+    # the record import would write (the reader's settings: stamps, latency, talkers)
     rec = json.loads(motion_sensor_record_json(
         '/motion_sensor', [f'file://{p}' for p in paths], stamp=log.stamp,
         latency_s=log.latency_s, frame_id='base_link', **log.settings))
