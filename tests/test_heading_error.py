@@ -105,6 +105,8 @@ def test_shared_logs_report_the_gyrocompass_error(tmp_path, capsys):
     assert 'corrected for it, std 0.146 deg' in m['verdict']
     note = next(n for n in rep['notes'] if n.startswith('gyrocompass:'))
     assert '0.48 with the roll' in note and "the paper's defaults" in note
+    # the logs read as import reads them: the stamps the report's numbers stand on
+    assert rep['sensors']['/motion_sensor']['stamps'] == 'receive time minus latency_s 0 s'
 
 
 def test_the_estimator_keeps_the_measured_channel_live(
