@@ -309,6 +309,27 @@ def test_the_parameter_file_reaches_every_node_under_a_namespace(namespace):
             assert len(got['inputs']) == 4, node
 
 
+def _launch_driver(argv, arguments, period_s):
+    """A Python script that runs the launch file ``sys.argv[1]`` with the launch arguments
+    ``{arguments}`` (a dict body over the names ``argv`` read from ``sys.argv[1:]``) and shuts
+    it down after ``period_s``: what ``ros2 launch`` would do, with launch alone."""
+    return (
+        'import sys\n'
+        'from launch import LaunchDescription, LaunchService\n'
+        'from launch.actions import IncludeLaunchDescription, Shutdown, TimerAction\n'
+        'from launch.launch_description_sources import PythonLaunchDescriptionSource\n'
+        f'{argv} = sys.argv[1:]\n'
+        f'args = {{{arguments}}}.items()\n'
+        'ld = LaunchDescription([\n'
+        '    IncludeLaunchDescription(PythonLaunchDescriptionSource(path),\n'
+        '                             launch_arguments=args),\n'
+        f'    TimerAction(period={period_s!r}, actions=[Shutdown(reason="test done")])])\n'
+        'service = LaunchService()\n'
+        'service.include_launch_description(ld)\n'
+        'sys.exit(service.run())\n'
+    )
+
+
 @pytest.mark.slow
 def test_ros2_launch_runs_the_suite(ament_env, tmp_path):
     """Where launch_ros is importable: the suite runs under a namespace, at the given rate,
@@ -326,20 +347,8 @@ def test_ros2_launch_runs_the_suite(ament_env, tmp_path):
     path = Path(get_package_share_directory(PACKAGE)) / 'launch' / LAUNCH_FILE
     namespace = f'launch_test_{os.getpid()}'
     bag = tmp_path / 'bag'
-    driver = (
-        'import sys\n'
-        'from launch import LaunchDescription, LaunchService\n'
-        'from launch.actions import IncludeLaunchDescription, Shutdown, TimerAction\n'
-        'from launch.launch_description_sources import PythonLaunchDescriptionSource\n'
-        'path, ns, bag = sys.argv[1:]\n'
-        'args = {"namespace": ns, "rate": "25.0", "bag_path": bag}.items()\n'
-        'ld = LaunchDescription([\n'
-        '    IncludeLaunchDescription(PythonLaunchDescriptionSource(path),\n'
-        '                             launch_arguments=args),\n'
-        '    TimerAction(period=25.0, actions=[Shutdown(reason="test done")])])\n'
-        'service = LaunchService()\n'
-        'service.include_launch_description(ld)\n'
-        'sys.exit(service.run())\n'
+    driver = _launch_driver(
+        'path, ns, bag', '"namespace": ns, "rate": "25.0", "bag_path": bag', 25.0
     )
     env = dict(os.environ, AMENT_PREFIX_PATH=str(ament_env))
     result = subprocess.run(
@@ -386,20 +395,8 @@ def test_ros2_launch_live_serves_the_suite(ament_env):
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
-    driver = (
-        'import sys\n'
-        'from launch import LaunchDescription, LaunchService\n'
-        'from launch.actions import IncludeLaunchDescription, Shutdown, TimerAction\n'
-        'from launch.launch_description_sources import PythonLaunchDescriptionSource\n'
-        'path, ns, port = sys.argv[1:]\n'
-        'args = {"namespace": ns, "live": "true", "live_port": port}.items()\n'
-        'ld = LaunchDescription([\n'
-        '    IncludeLaunchDescription(PythonLaunchDescriptionSource(path),\n'
-        '                             launch_arguments=args),\n'
-        '    TimerAction(period=30.0, actions=[Shutdown(reason="test done")])])\n'
-        'service = LaunchService()\n'
-        'service.include_launch_description(ld)\n'
-        'sys.exit(service.run())\n'
+    driver = _launch_driver(
+        'path, ns, port', '"namespace": ns, "live": "true", "live_port": port', 30.0
     )
     env = dict(os.environ, AMENT_PREFIX_PATH=str(ament_env))
     proc = subprocess.Popen(
