@@ -135,3 +135,105 @@ def test_the_replay_measures_the_sampled_path_and_says_so(bags, tmp_path, capsys
     e = fast.summaries['ship/gyrotachometer/error']
     assert e['sampling_note'] == '' and 'sampling' not in e['message']
     assert math.isclose(e['sampled_theory_std'], e['theory_std'], rel_tol=SAMPLING_TOLERANCE)
+
+
+@pytest.mark.numerics
+def test_the_sampled_path_of_a_derived_rate_is_what_the_pipeline_gives():
+    """An input without its rate: the instruments derive it from the angles
+    (pipeline/instrument.py), and the sampled path is another one, which
+    ``sampled_path_variance(..., 'derived')`` gives exactly. Checked by simulation: the
+    gyrostabilizer's alpha at 2 Hz, 100 000 samples in 50 batches of 1000 s (100
+    correlation times of the roll each, so the batch variances are independent): the
+    mean of the batch variances is within 3.29 standard errors (99.9 %) of the derived
+    path's variance, and more than 10 from the path with the rate given (67 % apart)."""
+    import numpy as np
+
+    from gyro_nodes.core.roll import RollGenerator
+    from gyro_nodes.pipeline import InstrumentPipeline
+
+    dt, n, batches = 0.5, 100_000, 50
+    inst = make_instrument('gyrostabilizer')
+    derived = sampled_path_variance(ANGLE, inst, dt, 'derived')['alpha']['variance']
+    given = sampled_path_variance(ANGLE, inst, dt)['alpha']['variance']
+    assert derived / given > 1.5
+    _, x = RollGenerator(ANGLE, dt, np.random.default_rng(3)).next(n + 3)
+    t = np.arange(n + 3, dtype=np.int64) * int(dt * 1e9)
+    pipe = InstrumentPipeline(inst, 10.0)
+    pipe.set_roll(ANGLE, dt)
+    _, y = pipe.process_block(t, np.full(n + 3, math.nan), x[:, 0], None,
+                              np.ones(n + 3, dtype=bool))
+    alpha = y[:, inst.channels.index('alpha')].reshape(batches, -1)
+    s2 = alpha.var(axis=1)
+    mean, se = s2.mean(), s2.std(ddof=1) / math.sqrt(batches)
+    assert abs(mean - derived) < Z999 * se, (mean, derived, se)
+    assert abs(mean - given) > 10 * se
+    # the compass's mean deviation too (its only exact moment), where the rate matters most
+    comp = make_instrument('gyrocompass')
+    pc = InstrumentPipeline(comp, 10.0)
+    pc.set_roll(ANGLE, dt)
+    _, yc = pc.process_block(t, np.full(n + 3, math.nan), x[:, 0], None,
+                             np.ones(n + 3, dtype=bool))
+    dev = yc[:, comp.channels.index('deviation')].reshape(batches, -1).mean(axis=1)
+    want = sampled_path_variance(ANGLE, comp, dt, 'derived')['deviation']['mean']
+    assert abs(dev.mean() - want) < Z999 * dev.std(ddof=1) / math.sqrt(batches)
+
+
+def test_the_replay_compares_a_derived_rate_with_its_own_sampled_path(tmp_path):
+    """A bag of angles without their rate (an imported Seapath log without PSXN,24): the
+    estimator's sampled_theory_std and note are those of the derived rate's path, and the
+    statistics are not restarted when the estimator learns it."""
+    import numpy as np
+
+    from gyro_nodes.core.roll import RollGenerator
+    from msgs_util import BagWriter
+    from msgs_util.convert import encode_imu_batch
+
+    dt, n = 0.1, 6000
+    _, x = RollGenerator(ANGLE, dt, np.random.default_rng(5)).next(n)
+    t = 1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64) * int(dt * 1e9)
+    bag = tmp_path / 'angles'
+    q = np.zeros((n, 4))
+    q[:, 0], q[:, 3] = np.sin(0.5 * x[:, 0]), np.cos(0.5 * x[:, 0])
+    not_provided = np.zeros(9)
+    not_provided[0] = -1.0  # REP-145: the rate (and the acceleration) not provided
+    rows = encode_imu_batch(t, 'base_link', orientation=q, orientation_covariance=np.zeros(9),
+                            angular_velocity=np.zeros((n, 3)),
+                            angular_velocity_covariance=not_provided,
+                            linear_acceleration_covariance=not_provided)
+    with BagWriter(bag, fsync=False) as w:
+        w.add_topic('/ship/roll/imu', 'sensor_msgs/msg/Imu')
+        w.write_many([('/ship/roll/imu', t, rows)])
+    roll = {'form': 'angle', 'variance': 0.02, 'mu': 0.1, 'lam': 0.8, 'rate_hz': 1 / dt}
+    res = replay_bag(bag, tmp_path / 'out', models=['gyrostabilizer'], roll=roll)
+    d = res.summaries['ship/gyrostabilizer/alpha']
+    inst = make_instrument('gyrostabilizer')
+    want = sampling_check(ANGLE, inst, dt, _theory_std(ANGLE, inst), reconstruction='derived')
+    assert d['sampled_theory_std'] == want['alpha']['sampled_std']
+    assert d['samples'] == n - 3 and d['restarts'] == 0
+    assert '(the rate derived from the angles)' in d['sampling_note']
+
+
+def test_learning_that_the_rate_is_derived_keeps_the_statistics():
+    """The live estimator learns it from the instrument's input status (``rate_derived``),
+    after samples have come: the sampled path it compares with changes, the statistics
+    and their batches stay."""
+    import numpy as np
+
+    from gyro_nodes.pipeline.estimator import EstimatorInput
+    from gyro_nodes.pipeline.roll_info import RollInfo
+
+    inp = EstimatorInput('ship/gyrostabilizer')
+    inp.set_roll(RollInfo(ANGLE, 10.0, 0.1, 0, 0, {}))
+    inp.set_model('gyrostabilizer', {})  # the paper's parameters
+    t = np.arange(200, dtype=np.int64) * 100_000_000
+    inp.process_block(t, np.full((200, 2), 1e-3) * np.sin(t * 1e-9)[:, None])
+    before = inp.summaries([])['ship/gyrostabilizer/alpha']
+    resets = inp.resets
+    inp.set_rate_derived(True)
+    after = inp.summaries([])['ship/gyrostabilizer/alpha']
+    assert inp.resets == resets and after['samples'] == before['samples'] == 200
+    assert after['sampled_theory_std'] != before['sampled_theory_std']
+    inst = make_instrument('gyrostabilizer')
+    want = sampling_check(ANGLE, inst, 0.1, _theory_std(ANGLE, inst), reconstruction='derived')
+    assert after['sampled_theory_std'] == want['alpha']['sampled_std']
+    assert after['sampling_note'].startswith('sampled at 10 Hz (the rate derived')

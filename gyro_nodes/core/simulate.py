@@ -565,8 +565,12 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     instrument : Instrument
     dt : float
         Sample step, s.
-    reconstruction : {'hermite', 'lagrange'}, optional
-        As in :class:`SampledSimulation` (default by the roll's form).
+    reconstruction : {'hermite', 'lagrange', 'derived'}, optional
+        As in :class:`SampledSimulation` (default by the roll's form); ``'derived'``: the
+        Hermite reconstruction on the angles and the rate that
+        :class:`~gyro_nodes.pipeline.instrument.InstrumentPipeline` derives from them where
+        the input does not provide it, ``(11 r[k] - 18 r[k-1] + 9 r[k-2] - 2 r[k-3]) / (6
+        dt)`` (memory: the last four angles).
 
     Returns
     -------
@@ -586,14 +590,18 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     if not roll.is_random:
         raise ParameterError('form', roll.form, 'sampled_path_variance needs irregular roll')
     base = 'rate' if roll.form == 'rate' else 'angle'
-    sam = SampledSimulation(instrument, dt, base=base, reconstruction=reconstruction)
+    derived = reconstruction == 'derived'
+    if derived and base == 'rate':
+        raise ParameterError('reconstruction', 'derived', 'needs the angle form')
+    sam = SampledSimulation(instrument, dt, base=base,
+                            reconstruction='hermite' if derived else reconstruction)
     rec = sam.rec
     n = rec.order
     Phi_r, Qd = roll.discretization(sam.dt)
     R = roll.output_rows()                          # (r, r') = R x_r
     nr = R.shape[1]
-    hermite = sam.reconstruction == 'hermite'
-    nm = 2 if hermite else 3                        # memory size
+    hermite = sam.reconstruction == 'hermite' and not derived
+    nm = 2 if hermite else 4 if derived else 3      # memory size
     N = nr + nm + n
     M = np.zeros((N, N))
     Nq = np.zeros((N, nr))
@@ -603,11 +611,25 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     Sx = np.zeros((4, N))
     Sq = np.zeros((4, nr))
     m0 = nr                                         # where the memory starts
+    c = np.array([11.0, -18.0, 9.0, -2.0]) / (6.0 * sam.dt)   # the derived rate's weights
     if hermite:
         M[m0:m0 + 2, :nr] = R                       # memory := (r, r')[k-1]
         Sx[:2, :nr] = R
         Sx[2:, :nr] = R @ Phi_r
         Sq[2:] = R
+    elif derived:
+        # S[k-1] holds x_r[k-1] (r[k-1] = R0 x_r) and the memory r[k-2], r[k-3], r[k-4],
+        # r[k-5]; the stencil (r[k-1], D[k-1], r[k], D[k]) with D[j] = c . r[j..j-3]
+        M[m0, :nr] = R[0]                           # memory := r[k-1], r[k-2], r[k-3], r[k-4]
+        M[m0 + 1, m0] = M[m0 + 2, m0 + 1] = M[m0 + 3, m0 + 2] = 1.0
+        Sx[0, :nr] = R[0]
+        Sx[1, :nr] = c[0] * R[0]
+        Sx[1, m0:m0 + 3] = c[1:]
+        Sx[2, :nr] = R[0] @ Phi_r
+        Sq[2] = R[0]
+        Sx[3, :nr] = c[0] * (R[0] @ Phi_r) + c[1] * R[0]
+        Sx[3, m0:m0 + 2] = c[2:]
+        Sq[3] = c[0] * R[0]
     else:
         M[m0, :nr] = R[0]                           # u[k-1] := e1 x_r[k-1]
         M[m0 + 1, m0] = 1.0                         # u[k-2] := old u[k-1]
@@ -627,6 +649,12 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     if hermite:
         Sk[:2, m0:m0 + 2] = np.eye(2)               # (r, r')[k-1] = memory
         Sk[2:, :nr] = R                             # (r, r')[k] = R x_r[k]
+    elif derived:                                   # S[k]: x_r[k], r[k-1], ..., r[k-4]
+        Sk[0, m0] = 1.0
+        Sk[1, m0:m0 + 4] = c
+        Sk[2, :nr] = R[0]
+        Sk[3, :nr] = c[0] * R[0]
+        Sk[3, m0:m0 + 3] = c[1:]
     else:
         Sk[0, m0 + 2] = Sk[1, m0 + 1] = Sk[2, m0] = 1.0
         Sk[3, :nr] = R[0]
@@ -650,7 +678,10 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
     if pf is not None:
         Bf, gch = pf
         rate_row = np.zeros(N)
-        rate_row[:nr] = R[1]                        # theta'[k]
+        if derived:
+            rate_row = Sk[3].copy()                 # the sampled theta'[k]: D[k]
+        else:
+            rate_row[:nr] = R[1]                    # theta'[k]
         e_rate_gd = float(rate_row @ Sigma @ Y[p + 1])
         pr = sam.proper
         dc = -pr.C @ np.linalg.solve(pr.A, Bf)      # DC gain forcing -> channels
@@ -665,7 +696,7 @@ def sampled_path_variance(roll, instrument, dt, reconstruction=None):
 
 
 def sampling_check(roll, instrument, dt, theory_std, tolerance=SAMPLING_TOLERANCE,
-                   max_factor=64):
+                   max_factor=64, reconstruction=None):
     """Whether sampling at ``dt`` resolves each channel: the sampled path against theory.
 
     An instrument driven by the samples of the roll (the nodes, the replay) sees the roll
@@ -689,6 +720,9 @@ def sampling_check(roll, instrument, dt, theory_std, tolerance=SAMPLING_TOLERANC
         Largest ``|sampled std / theory std - 1|`` of a resolved channel.
     max_factor : int, optional
         Rates up to this times ``1 / dt`` (by doublings) are tried for ``needed_hz``.
+    reconstruction : str, optional
+        Of :func:`sampled_path_variance`: ``'derived'`` where the input gives the angle
+        without its rate (the instruments derive it).
 
     Returns
     -------
@@ -707,7 +741,7 @@ def sampling_check(roll, instrument, dt, theory_std, tolerance=SAMPLING_TOLERANC
 
     def ratios(step):
         out = {}
-        for ch, s in sampled_path_variance(roll, instrument, step).items():
+        for ch, s in sampled_path_variance(roll, instrument, step, reconstruction).items():
             th = theory_std.get(ch)
             if s['variance'] is None or not th:
                 continue

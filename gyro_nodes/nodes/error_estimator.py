@@ -875,6 +875,10 @@ class ErrorEstimatorNode(Node):
                 for inp in self._inputs.values():
                     if st.hardware_id == inp.instrument_node:
                         inp.health = parse_health(st)
+                        # an instrument deriving the rate: its sampled path is another
+                        derived = inp.health.get('rate_derived', 0)
+                        if isinstance(derived, int) and derived > 0:
+                            inp.pipe.set_rate_derived(True)
 
     # -- output -------------------------------------------------------------------------
     def summaries(self, now_ns=None):

@@ -171,6 +171,11 @@ def flush_blocks(ships, estimator, output, state, period_ns, copy_input, decode,
     if state['next_pub'] is None:
         state['next_pub'] = state['first_t'] + period_ns
     # the estimator: its outputs up to each publish time, then the publication
+    for ship in ships.values():
+        for model, pipe in ship.instruments.items():
+            inp = estimator.inputs.get(ship_label(ship.ns, model))
+            if inp is not None and pipe.counts['rate_derived']:
+                inp.set_rate_derived(True)     # the sampled path it is compared with
     outs = []
     for ship in ships.values():
         for model, parts in ship.pending_out.items():

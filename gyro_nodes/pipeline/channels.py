@@ -16,7 +16,7 @@ from .identified import PREDICTED_FIELDS
 
 __all__ = ['STAT_FIELDS', 'REJECT_KEYS', 'BATCH_FACTOR_MIN', 'HEALTH_DEFAULTS', 'is_given',
            'parse_limits', 'channel_theory', 'float_or_nan', 'check_health', 'channel_level',
-           'summary_status', 'sampling_note']
+           'summary_status', 'sampling_note', 'add_sampling']
 
 _NAN = float('nan')
 
@@ -89,17 +89,19 @@ _SAMPLING_CACHE = {}
 _SAMPLING_CACHE_SIZE = 256
 
 
-def _sampling(roll, instrument, dt_s, theory_std):
+def _sampling(roll, instrument, dt_s, theory_std, rate_derived=False):
     """:func:`~gyro_nodes.core.simulate.sampling_check`, kept for the last few rolls,
     instruments and steps (a theory update of the same ones, e.g. after a gap or in each
     replay of one bag, does not solve the discrete Lyapunov equations again); {} where the
     check cannot be made."""
     key = (json.dumps(roll.as_dict(), sort_keys=True, default=repr), instrument.name,
-           json.dumps(instrument.as_dict(), sort_keys=True, default=repr), float(dt_s))
+           json.dumps(instrument.as_dict(), sort_keys=True, default=repr), float(dt_s),
+           bool(rate_derived))
     hit = _SAMPLING_CACHE.get(key)
     if hit is None:
         try:
-            hit = sampling_check(roll, instrument, dt_s, theory_std)
+            hit = sampling_check(roll, instrument, dt_s, theory_std,
+                                 reconstruction='derived' if rate_derived else None)
         except (ParameterError, InfiniteVarianceError, ArithmeticError, ValueError):
             hit = {}
         if len(_SAMPLING_CACHE) >= _SAMPLING_CACHE_SIZE:
@@ -108,28 +110,32 @@ def _sampling(roll, instrument, dt_s, theory_std):
     return hit
 
 
-def sampling_note(check, dt_s):
+def sampling_note(check, dt_s, rate_derived=False):
     """The words of a channel the sampling does not resolve (``check``: one channel's
     :func:`~gyro_nodes.core.simulate.sampling_check`), '' for a resolved one."""
     if check is None or check['resolved']:
         return ''
+    derived = ' (the rate derived from the angles)' if rate_derived else ''
     need = check['needed_hz']
     tol = f'{100 * SAMPLING_TOLERANCE:g} %'
     where = (f'sample at {need:.4g} Hz or faster for {tol}' if need
              else f'not within {tol} even at {64 / dt_s:.4g} Hz')
-    return (f'sampled at {1.0 / dt_s:.4g} Hz the output has std {check["sampled_std"]:.4g}, '
+    return (f'sampled at {1.0 / dt_s:.4g} Hz{derived} the output has std '
+            f'{check["sampled_std"]:.4g}, '
             f'{100 * (check["ratio"] - 1.0):+.3g} % from the theory: the sampling does not '
             f'resolve this channel ({where})')
 
 
-def channel_theory(roll, instrument, factor=20.0, dt_s=None):
+def channel_theory(roll, instrument, factor=20.0, dt_s=None, rate_derived=False):
     """Theory of every channel of ``instrument`` under ``roll`` for the error estimator.
 
     With the roll's sample step ``dt_s``, each channel of an irregular roll also gets
     ``sampled_std``, the exact std of the output that the instrument gives when driven by
     the roll's samples (:func:`~gyro_nodes.core.simulate.sampling_check`: what the
     statistics estimate), and ``sampling_note``, which says so where it differs from ``std``
-    by more than :data:`~gyro_nodes.core.simulate.SAMPLING_TOLERANCE` ('' elsewhere).
+    by more than :data:`~gyro_nodes.core.simulate.SAMPLING_TOLERANCE` ('' elsewhere); with
+    ``rate_derived``, of an instrument that derives the rate from the angles (an input
+    without its rate, :mod:`gyro_nodes.pipeline.instrument`).
 
     Returns
     -------
@@ -171,11 +177,7 @@ def channel_theory(roll, instrument, factor=20.0, dt_s=None):
                         th['batch_s'] = max(th['batch_s'] or 0.0, slow)
             out[ch] = th
         if dt_s is not None and math.isfinite(dt_s) and dt_s > 0:
-            checks = _sampling(roll, instrument, dt_s, {ch: t['std'] for ch, t in out.items()})
-            for ch, th in out.items():
-                c = checks.get(ch)
-                th['sampled_std'] = None if c is None else c['sampled_std']
-                th['sampling_note'] = sampling_note(c, dt_s)
+            add_sampling(out, roll, instrument, dt_s, rate_derived)
         return out
     hr = harmonic_response(roll, instrument)
     period = 2.0 * math.pi / roll.omega
@@ -185,6 +187,17 @@ def channel_theory(roll, instrument, factor=20.0, dt_s=None):
         out[ch] = {'mean': h['mean'], 'variance': var, 'std': math.sqrt(var),
                    'batch_s': factor * period, 'tau_bias_s': None, 'reason': None}
     return out
+
+
+def add_sampling(theory, roll, instrument, dt_s, rate_derived=False):
+    """Set ``sampled_std`` and ``sampling_note`` of every channel of ``theory`` (the
+    irregular roll's :func:`channel_theory`) for sampling at ``dt_s``."""
+    checks = _sampling(roll, instrument, dt_s, {ch: t['std'] for ch, t in theory.items()},
+                       rate_derived)
+    for ch, th in theory.items():
+        c = checks.get(ch)
+        th['sampled_std'] = None if c is None else c['sampled_std']
+        th['sampling_note'] = sampling_note(c, dt_s, rate_derived)
 
 
 def float_or_nan(x):

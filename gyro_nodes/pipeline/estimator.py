@@ -25,6 +25,7 @@ from ..core.instruments import MODELS, make_instrument
 from ..core.stats import REASONS, ChannelStatistics, CountWindow, SampleGate, lag1_limit
 from .channels import (
     HEALTH_DEFAULTS,
+    add_sampling,
     REJECT_KEYS,
     STAT_FIELDS,
     channel_level,
@@ -105,6 +106,8 @@ class EstimatorInput:
         self.channel_bytes = None
         self.theory = {}
         self.theory_error = None
+        self.rate_derived = False     # the instrument derives the rate (set_rate_derived)
+        self._theory_inst = None
         self.stats = {}
         self.t_ref = None
         self.counts = dict.fromkeys(('received', 'ok', 'settling') + REJECT_KEYS
@@ -199,13 +202,29 @@ class EstimatorInput:
         try:
             inst = make_instrument(self.model, given)
             self.theory = channel_theory(self.roll_info.roll, inst, self.batch_factor,
-                                         dt_s=self.roll_info.dt_s)
+                                         dt_s=self.roll_info.dt_s,
+                                         rate_derived=self.rate_derived)
+            self._theory_inst = inst
             self.theory_error = None
         except (ParameterError, InfiniteVarianceError, ArithmeticError) as e:
             self.theory = {}
             self.theory_error = str(e)
             self.log('warning', f'{self.label}: no theory: {e}', False)
         self._reset_stats()
+
+    def set_rate_derived(self, derived):
+        """Whether the instrument derives the roll's rate from its angles (its input gives
+        no rate: the instrument's ``rate_derived`` count). The theory's sampled path
+        (``sampled_std``, ``sampling_note``) follows; the statistics do not restart (the
+        samples are the same, only what they are compared with changes)."""
+        derived = bool(derived)
+        if derived == self.rate_derived:
+            return
+        self.rate_derived = derived
+        dt = None if self.roll_info is None else self.roll_info.dt_s
+        if (self.theory and self._theory_inst is not None and dt is not None
+                and self.roll_info.roll.is_random):
+            add_sampling(self.theory, self.roll_info.roll, self._theory_inst, dt, derived)
 
     def _reset_stats(self):
         if self.channels is None:
