@@ -160,8 +160,9 @@ def test_the_sampled_path_of_a_derived_rate_is_what_the_pipeline_gives():
     t = np.arange(n + 3, dtype=np.int64) * int(dt * 1e9)
     pipe = InstrumentPipeline(inst, 10.0)
     pipe.set_roll(ANGLE, dt)
-    _, y = pipe.process_block(t, np.full(n + 3, math.nan), x[:, 0], None,
-                              np.ones(n + 3, dtype=bool))
+    _, y = pipe.process_block(
+        t, np.full(n + 3, math.nan), x[:, 0], None, np.ones(n + 3, dtype=bool)
+    )
     alpha = y[:, inst.channels.index('alpha')].reshape(batches, -1)
     s2 = alpha.var(axis=1)
     mean, se = s2.mean(), s2.std(ddof=1) / math.sqrt(batches)
@@ -171,8 +172,9 @@ def test_the_sampled_path_of_a_derived_rate_is_what_the_pipeline_gives():
     comp = make_instrument('gyrocompass')
     pc = InstrumentPipeline(comp, 10.0)
     pc.set_roll(ANGLE, dt)
-    _, yc = pc.process_block(t, np.full(n + 3, math.nan), x[:, 0], None,
-                             np.ones(n + 3, dtype=bool))
+    _, yc = pc.process_block(
+        t, np.full(n + 3, math.nan), x[:, 0], None, np.ones(n + 3, dtype=bool)
+    )
     dev = yc[:, comp.channels.index('deviation')].reshape(batches, -1).mean(axis=1)
     want = sampled_path_variance(ANGLE, comp, dt, 'derived')['deviation']['mean']
     assert abs(dev.mean() - want) < Z999 * dev.std(ddof=1) / math.sqrt(batches)
@@ -196,10 +198,15 @@ def test_the_replay_compares_a_derived_rate_with_its_own_sampled_path(tmp_path):
     q[:, 0], q[:, 3] = np.sin(0.5 * x[:, 0]), np.cos(0.5 * x[:, 0])
     not_provided = np.zeros(9)
     not_provided[0] = -1.0  # REP-145: the rate (and the acceleration) not provided
-    rows = encode_imu_batch(t, 'base_link', orientation=q, orientation_covariance=np.zeros(9),
-                            angular_velocity=np.zeros((n, 3)),
-                            angular_velocity_covariance=not_provided,
-                            linear_acceleration_covariance=not_provided)
+    rows = encode_imu_batch(
+        t,
+        'base_link',
+        orientation=q,
+        orientation_covariance=np.zeros(9),
+        angular_velocity=np.zeros((n, 3)),
+        angular_velocity_covariance=not_provided,
+        linear_acceleration_covariance=not_provided,
+    )
     with BagWriter(bag, fsync=False) as w:
         w.add_topic('/ship/roll/imu', 'sensor_msgs/msg/Imu')
         w.write_many([('/ship/roll/imu', t, rows)])

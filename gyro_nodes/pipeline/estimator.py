@@ -25,9 +25,9 @@ from ..core.instruments import MODELS, make_instrument
 from ..core.stats import REASONS, ChannelStatistics, CountWindow, SampleGate, lag1_limit
 from .channels import (
     HEALTH_DEFAULTS,
-    add_sampling,
     REJECT_KEYS,
     STAT_FIELDS,
+    add_sampling,
     channel_level,
     channel_theory,
     check_health,
