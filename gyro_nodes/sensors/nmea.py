@@ -36,6 +36,8 @@ sentence of no use, or raises :class:`Reject` with the reason (see
 
 import datetime
 import math
+import operator
+from functools import reduce
 from typing import NamedTuple
 
 import pynmea2
@@ -51,6 +53,7 @@ __all__ = [
     'IGNORED',
     'Reject',
     'decode',
+    'decode_library',
     'decode_tss1',
     'parse_iso_stamp_ns',
     'split_logger_line',
@@ -239,7 +242,32 @@ def decode(text, allow_missing_checksum=False):
     Reject
         With ``reason`` ``checksum``, ``no_checksum``, ``garbled``, ``truncated``,
         ``unknown`` or ``out_of_range``.
+
+    Notes
+    -----
+    A sentence of the hot kinds in their exact common form is framed and checksummed by
+    :func:`_frame_common` (module notes, *Speed*); every other goes to ``pynmea2``. Both
+    hand the same field list to the same field decoder.
     """
+    s = text.strip()
+    if not s or not s.isascii():
+        raise Reject('garbled')
+    c = s[0]
+    if c == '$':
+        framed = _frame_common(s)
+        if framed is not None:
+            handler, data, talker = framed
+            return handler(data, talker)
+    elif c == ':':
+        return decode_tss1(s)
+    else:
+        raise Reject('garbled')
+    return decode_library(s, allow_missing_checksum)
+
+
+def decode_library(text, allow_missing_checksum=False):
+    """:func:`decode` with every NMEA sentence framed by ``pynmea2`` (the reference of the
+    fast framing, and the path of every sentence that it does not take)."""
     s = text.strip()
     if not s or not s.isascii():
         raise Reject('garbled')
@@ -260,15 +288,15 @@ def decode(text, allow_missing_checksum=False):
     handler = _HANDLERS.get(type(msg))
     if handler is None:
         return IGNORED  # a sentence that pynmea2 knows and that is of no use here
-    return handler(msg)
+    talker = msg.talker if isinstance(msg, pynmea2.TalkerSentence) else ''
+    return handler(msg.data, talker)
 
 
 _R23, _P23, _H23 = _SXN23
 _RR24, _PR24, _YR24 = _SXN24
 
 
-def _psxn23(msg):
-    data = msg.data
+def _psxn23(data, talker):
     try:  # the common case in one go; anything odd is sorted out by the checked path
         roll, pitch, heading = float(data[_R23]), float(data[_P23]), float(data[_H23])
         if -90.0 <= roll <= 90.0 and -90.0 <= pitch <= 90.0 and 0.0 <= heading <= 360.0:
@@ -281,8 +309,7 @@ def _psxn23(msg):
     return Attitude('PSXN23', 'P', roll, pitch, heading, None, None)
 
 
-def _psxn24(msg):
-    data = msg.data
+def _psxn24(data, talker):
     m = MAX_RATE_DEG_S
     try:
         r, p, y = float(data[_RR24]), float(data[_PR24]), float(data[_YR24])
@@ -293,8 +320,7 @@ def _psxn24(msg):
     return Rates(*(_rate(_num(data, i)) for i in _SXN24))
 
 
-def _psxn20(msg):
-    data = msg.data
+def _psxn20(data, talker):
     flags = []
     for i in _SXN20:
         q = _QUALITY_FLAGS.get(_field(data, i))
@@ -304,48 +330,44 @@ def _psxn20(msg):
     return Quality(*flags)
 
 
-def _prdid(msg):
-    pitch, roll, heading = (_num(msg.data, i) for i in _RDID)
+def _prdid(data, talker):
+    pitch, roll, heading = (_num(data, i) for i in _RDID)
     _angles(roll, pitch, heading)
     return Attitude('PRDID', 'P', roll, pitch, heading, None, None)
 
 
-def _unknown(msg):
+def _unknown(data, talker):
     raise Reject('unknown')  # a manufacturer's subtype, or a manufacturer, unknown
 
 
-def _hdt(msg):
-    data = msg.data
+def _hdt(data, talker):
     try:
         h = float(data[_HDT])
     except (ValueError, IndexError):
         h = _num(data, _HDT)  # says why
     if not 0.0 <= h <= 360.0:  # nan and inf too
         raise Reject('out_of_range')
-    return Heading('HDT', msg.talker, h, 0)
+    return Heading('HDT', talker, h, 0)
 
 
-def _ths(msg):
-    data = msg.data
+def _ths(data, talker):
     h = _num(data, _THS[0])
     q = _THS_QUALITY.get(_field(data, _THS[1]))
     if q is None or not 0.0 <= h <= 360.0:
         raise Reject('out_of_range')
-    return Heading('THS', msg.talker, h, q)
+    return Heading('THS', talker, h, q)
 
 
-def _rot(msg):
-    data = msg.data
+def _rot(data, talker):
     rot = _num(data, _ROT[0])
     status = data[_ROT[1]] if _ROT[1] < len(data) else ''
     if status not in ('A', 'V', ''):
         raise Reject('garbled')
     _rate(rot / 60.0)
-    return RateOfTurn(msg.talker, rot, status == 'A')
+    return RateOfTurn(talker, rot, status == 'A')
 
 
-def _zda(msg):
-    data = msg.data
+def _zda(data, talker):
     tod = _time_of_day_ns(_field(data, _ZDA[0]))
     key = tuple(_field(data, i) for i in _ZDA[1:])
     date = _DATES.get(key)
@@ -357,15 +379,14 @@ def _zda(msg):
         if len(_DATES) > 1000:
             _DATES.clear()
         _DATES[key] = date
-    return DeviceTime('ZDA', msg.talker, tod, date)
+    return DeviceTime('ZDA', talker, tod, date)
 
 
-def _gga(msg):
-    return DeviceTime('GGA', msg.talker, _time_of_day_ns(_field(msg.data, _GGA)), None)
+def _gga(data, talker):
+    return DeviceTime('GGA', talker, _time_of_day_ns(_field(data, _GGA)), None)
 
 
-def _pashr(msg):
-    data = msg.data
+def _pashr(data, talker):
     roll = _num(data, _ASHRATT['roll'])
     pitch = _num(data, _ASHRATT['pitch'])
     heading = _num(data, _ASHRATT['true_heading'])
@@ -442,6 +463,76 @@ _HANDLERS = {
     rdi.RDI: _unknown,
     pynmea2.ProprietarySentence: _unknown,
 }
+
+
+def _ignored(data, talker):
+    return IGNORED
+
+
+# -- the fast framing (module notes, *Speed*) -----------------------------------------
+#: the two checksum digits, either case (the library's pattern is case-insensitive)
+_HEX = {a + b: int(a + b, 16) for a in '0123456789ABCDEFabcdef' for b in '0123456789ABCDEFabcdef'}
+#: PSXN subtype (the library's ``SXN.__new__`` dispatch on ``data[1]``) -> decoder
+_FAST_SXN = {
+    name[3:]: _HANDLERS.get(cls, _ignored)
+    for name, cls in sxn.SXN.sentence_types.items()
+    if name.startswith('SXN')
+}
+#: talker sentence id -> decoder (IGNORED for the known ones of no use), for the classes
+#: that the library builds with the plain ``TalkerSentence`` constructor; an id whose
+#: third letter is ``Q`` would read as a query and is left to the library
+_FAST_TALKER = {
+    name: _HANDLERS.get(cls, _ignored)
+    for name, cls in _TALKER.items()
+    if len(name) == 3
+    and name.isalnum()
+    and name.isupper()
+    and name[2] != 'Q'
+    and cls.__init__ is pynmea2.TalkerSentence.__init__
+    and cls.__new__ is object.__new__
+}
+_TALKER_ID = frozenset('ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789')
+_XOR = operator.xor
+
+
+def _frame_common(s):
+    """``(decoder, data, talker)`` of a stripped, ASCII ``$...*hh`` sentence in the exact
+    form that the library reads as its class (see the module notes), its checksum right;
+    None for anything else (the library decides). Raises :class:`Reject` ``checksum``
+    for a wrong one.
+
+    The library's pattern on such a line: the ``$``, a sentence type (``PSXN`` proprietary,
+    or a talker ``TTSSS,`` of word characters), data without ``*``, ``*`` and two hex
+    digits; the checksum is the XOR of everything between ``$`` and ``*``; a proprietary
+    sentence's data is what follows ``PSXN`` split at commas (``['', '23', ...]``), a
+    talker sentence's what follows ``TTSSS,``.
+    """
+    if s[-3:-2] != '*':
+        return None
+    cs = _HEX.get(s[-2:])
+    if cs is None:
+        return None
+    body = s[1:-3]
+    if '*' in body:
+        return None
+    if body[:5] == 'PSXN,':
+        data = body[4:].split(',')
+        handler = _FAST_SXN.get(data[1])
+        talker = ''
+    elif body[5:6] == ',' and body[0] != 'P':
+        handler = _FAST_TALKER.get(body[2:5])
+        talker = body[:2]
+        if talker[0] not in _TALKER_ID or talker[1] not in _TALKER_ID:
+            return None
+        data = body[6:].split(',')
+    else:
+        return None
+    if handler is None:
+        return None
+    if reduce(_XOR, body.encode(), 0) != cs:
+        raise Reject('checksum')
+    return handler, data, talker
+
 
 _EPOCH = datetime.datetime(1970, 1, 1, tzinfo=datetime.timezone.utc)
 _EPOCH_DATE = datetime.date(1970, 1, 1)
