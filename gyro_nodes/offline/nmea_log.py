@@ -34,14 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import ParameterError
-from ..sensors.imu import (
-    STAMP_MODES,
-    attitude_imu_values,
-    heading_imu_values,
-    sample_stamp_ns,
-)
+from ..sensors.imu import STAMP_MODES, attitude_imu_array, heading_imu_array
 from ..sensors.nmea import parse_iso_stamp_ns
-from ..sensors.reader import MotionReader
+from ..sensors.reader import AttitudeSample, MotionReader
 from .topics import IMU, QOS_DATA, chunk_ns, qos
 
 __all__ = [
@@ -63,6 +58,7 @@ REFERENCE_TOPIC = 'heading/reference'
 _TOPICS = (ATTITUDE_TOPIC, GYROCOMPASS_TOPIC, REFERENCE_TOPIC)
 _NS = 1_000_000_000
 _SNIFF_LINES = 20
+_BLOCK = 65_536  # samples turned into arrays at once (bounds the memory of a long log)
 
 
 @dataclass
@@ -127,16 +123,37 @@ def is_logger_file(path):
     return False
 
 
-def _file_samples(path, reader):
-    """The samples of one logger file, in the order the reader gives them."""
+def _file_samples(path, reader, block=_BLOCK):
+    """The samples of one logger file, in the order the reader gives them, in lists of
+    about ``block`` (the per-sample work is done on arrays of a block at once)."""
     feed = reader.feed_logger_line
+    out = []
+    extend = out.extend
     with open(path, encoding='ascii', errors='replace', newline=None) as f:
         for line in f:
             line = line.rstrip('\r\n')
             if not line.strip():
                 continue  # blank lines are not lines (as the node's file source)
-            yield from feed(line)
-    yield from reader.flush()
+            samples = feed(line)
+            if samples:
+                extend(samples)
+                if len(out) >= block:
+                    yield out
+                    out = []
+                    extend = out.extend
+    out.extend(reader.flush())
+    yield out
+
+
+def _stamped(samples, device, latency_ns):
+    """``(stamps_ns int64, samples kept)``: :func:`sample_stamp_ns` of each (those without
+    a device time dropped in ``device`` mode)."""
+    if device:
+        kept = [s for s in samples if s.device_ns is not None]
+        t = np.fromiter((s.device_ns for s in kept), np.int64, len(kept))
+        return t, kept
+    t = np.fromiter((s.stamp_ns for s in samples), np.int64, len(samples))
+    return t - np.int64(latency_ns), samples
 
 
 def read_logs(
@@ -185,25 +202,22 @@ def read_logs(
         for _ in paths
     ]
     rows = {t: ([], []) for t in _TOPICS}
-    att_t, att_v = rows[ATTITUDE_TOPIC]
-    gyr_t, gyr_v = rows[GYROCOMPASS_TOPIC]
-    ref_t, ref_v = rows[REFERENCE_TOPIC]
     dropped = 0
     for path, reader in zip(paths, readers, strict=True):
-        for s in _file_samples(path, reader):
-            t = sample_stamp_ns(s, device, latency_ns)
-            if t is None:
-                dropped += 1
-                continue
-            if hasattr(s, 'roll'):
-                att_t.append(t)
-                att_v.append(attitude_imu_values(s))
-            elif s.gyrocompass:
-                gyr_t.append(t)
-                gyr_v.append(heading_imu_values(s))
-            else:
-                ref_t.append(t)
-                ref_v.append(heading_imu_values(s))
+        for block in _file_samples(path, reader):
+            att = [s for s in block if type(s) is AttitudeSample]
+            gyr = [s for s in block if type(s) is not AttitudeSample and s.gyrocompass]
+            ref = [s for s in block if type(s) is not AttitudeSample and not s.gyrocompass]
+            for topic, samples, values in (
+                (ATTITUDE_TOPIC, att, attitude_imu_array),
+                (GYROCOMPASS_TOPIC, gyr, heading_imu_array),
+                (REFERENCE_TOPIC, ref, heading_imu_array),
+            ):
+                t, kept = _stamped(samples, device, latency_ns)
+                dropped += len(samples) - len(kept)
+                if kept:
+                    rows[topic][0].append(t)
+                    rows[topic][1].append(values(kept))
         log.counts[path] = {
             **reader.counts.as_dict(),
             **{f'quality_{k}': v for k, v in reader.quality.as_dict().items()},
@@ -212,8 +226,8 @@ def read_logs(
     for topic, (ts, vs) in rows.items():
         if not ts:
             continue
-        t = np.asarray(ts, dtype=np.int64)
-        v = np.asarray(vs, dtype=float).reshape(-1, 37)
+        t = np.concatenate(ts)
+        v = np.concatenate(vs)
         order = np.argsort(t, kind='stable')  # several files: one time line per topic
         log.topics[topic] = (t[order], v[order])
     return log

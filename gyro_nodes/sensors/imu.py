@@ -14,10 +14,21 @@ component's variance ``inf`` when that one was not measured (a ``ROT``: z only);
 """
 
 import math
+import operator
+
+import numpy as np
 
 from .conventions import quaternion_from_euler
+from .reader import AttitudeSample, HeadingSample
 
-__all__ = ['STAMP_MODES', 'attitude_imu_values', 'heading_imu_values', 'sample_stamp_ns']
+__all__ = [
+    'STAMP_MODES',
+    'attitude_imu_values',
+    'heading_imu_values',
+    'attitude_imu_array',
+    'heading_imu_array',
+    'sample_stamp_ns',
+]
 
 #: ``receive``: the receive (logger) time minus the fixed latency; ``device``: the cycle's
 #: ZDA/GGA UTC.
@@ -54,6 +65,95 @@ def heading_imu_values(sample):
     wz = sample.rate_z
     _rates(v, None if wz != wz else (math.nan, math.nan, wz))
     v[28] = -1.0
+    return v
+
+
+# the samples' fields by index (a tuple's item is faster than its name)
+_ATT = {k: i for i, k in enumerate(AttitudeSample._fields)}
+_HDG = {k: i for i, k in enumerate(HeadingSample._fields)}
+_ATT_RATES = operator.itemgetter(_ATT['rates'])
+_ATT_STD = operator.itemgetter(_ATT['std'])
+
+
+def _column(samples, i):
+    return np.fromiter(map(operator.itemgetter(i), samples), float, len(samples))
+
+
+def _half_cos_sin(angle):
+    """``cos(angle / 2), sin(angle / 2)`` by ``math`` (libm), element by element: numpy's
+    own sin and cos may take other (SIMD) kernels on some machines, and these must be the
+    bits of :func:`quaternion_from_euler`."""
+    half = (0.5 * angle).tolist()
+    n = len(half)
+    return (
+        np.fromiter(map(math.cos, half), float, n),
+        np.fromiter(map(math.sin, half), float, n),
+    )
+
+
+def _rates_columns(v, rates):
+    """:func:`_rates` over rows: ``rates`` a sequence of None or ``(wx, wy, wz)``."""
+    n = len(rates)
+    present = np.fromiter((r is not None for r in rates), bool, n)
+    if present.all():
+        w = np.array(rates, dtype=float).reshape(n, 3)
+    else:
+        w = np.full((n, 3), np.nan)
+        if present.any():
+            w[present] = np.array([r for r in rates if r is not None], dtype=float)
+    known = w == w
+    v[:, 13:16] = np.where(known, w, 0.0)
+    for i in range(3):
+        v[:, 16 + 4 * i] = np.where(known[:, i] | ~present, 0.0, _INF)
+    v[~present, 16] = -1.0
+
+
+def attitude_imu_array(samples):
+    """:func:`attitude_imu_values` of many :class:`AttitudeSample`: ``(n, 37)``, the same
+    bits row for row (the trigonometry by ``math``, the products in the same order)."""
+    n = len(samples)
+    v = np.zeros((n, 37))
+    if n == 0:
+        return v
+    roll = _column(samples, _ATT['roll'])
+    pitch = _column(samples, _ATT['pitch'])
+    yaw = _column(samples, _ATT['yaw'])
+    unknown_yaw = yaw != yaw
+    cr, sr = _half_cos_sin(roll)
+    cp, sp = _half_cos_sin(pitch)
+    cy, sy = _half_cos_sin(np.where(unknown_yaw, 0.0, yaw))
+    v[:, 0] = sr * cp * cy - cr * sp * sy
+    v[:, 1] = cr * sp * cy + sr * cp * sy
+    v[:, 2] = cr * cp * sy - sr * sp * cy
+    v[:, 3] = cr * cp * cy + sr * sp * sy
+    stds = list(map(_ATT_STD, samples))
+    if any(s is not None for s in stds):
+        rows = [i for i, s in enumerate(stds) if s is not None]
+        std = np.array([stds[i] for i in rows], dtype=float).reshape(len(rows), 3)
+        for i in range(3):
+            v[rows, 4 + 4 * i] = np.where(std[:, i] == std[:, i], std[:, i] * std[:, i], 0.0)
+    v[unknown_yaw, 12] = _UNIFORM_TURN
+    _rates_columns(v, list(map(_ATT_RATES, samples)))
+    v[:, 28] = -1.0
+    return v
+
+
+def heading_imu_array(samples):
+    """:func:`heading_imu_values` of many :class:`HeadingSample`: ``(n, 37)``, the same
+    bits row for row."""
+    n = len(samples)
+    v = np.zeros((n, 37))
+    if n == 0:
+        return v
+    c, s = _half_cos_sin(_column(samples, _HDG['yaw']))
+    v[:, 2], v[:, 3] = s, c
+    v[:, 4], v[:, 8] = _UNIFORM_TURN, _UNIFORM_HALF
+    wz = _column(samples, _HDG['rate_z'])
+    known = wz == wz
+    v[:, 15] = np.where(known, wz, 0.0)
+    v[:, 16] = np.where(known, _INF, -1.0)
+    v[:, 20] = np.where(known, _INF, 0.0)
+    v[:, 28] = -1.0
     return v
 
 

@@ -166,6 +166,7 @@ _DATES = {}  # ZDA (day, month, year) texts -> date
 #: reduced; simulator and not valid invalid.
 _THS_QUALITY = {'A': 0, 'E': 1, 'M': 1, 'S': 2, 'V': 2}
 _QUALITY_FLAGS = {'0': 0, '1': 1, '2': 2}
+_QUALITIES = {}  # PSXN,20's four flag texts -> Quality (filled below its class)
 
 
 def _field(data, i):
@@ -293,6 +294,8 @@ def decode_library(text, allow_missing_checksum=False):
 
 
 _R23, _P23, _H23 = _SXN23
+_Q0, _Q1, _Q2, _Q3 = _SXN20
+_ZDA_D, _ZDA_M, _ZDA_Y = _ZDA[1:]
 _RR24, _PR24, _YR24 = _SXN24
 
 
@@ -321,6 +324,12 @@ def _psxn24(data, talker):
 
 
 def _psxn20(data, talker):
+    try:  # the common case: one look-up
+        q = _QUALITIES.get((data[_Q0], data[_Q1], data[_Q2], data[_Q3]))
+    except IndexError:
+        q = None
+    if q is not None:
+        return q
     flags = []
     for i in _SXN20:
         q = _QUALITY_FLAGS.get(_field(data, i))
@@ -328,6 +337,17 @@ def _psxn20(data, talker):
             raise Reject('out_of_range')
         flags.append(q)
     return Quality(*flags)
+
+
+_QUALITIES.update(
+    {
+        (a, b, c, d): Quality(*(_QUALITY_FLAGS[f] for f in (a, b, c, d)))
+        for a in '012'
+        for b in '012'
+        for c in '012'
+        for d in '012'
+    }
+)
 
 
 def _prdid(data, talker):
@@ -369,9 +389,12 @@ def _rot(data, talker):
 
 def _zda(data, talker):
     tod = _time_of_day_ns(_field(data, _ZDA[0]))
-    key = tuple(_field(data, i) for i in _ZDA[1:])
-    date = _DATES.get(key)
+    try:
+        date = _DATES.get((data[_ZDA_D], data[_ZDA_M], data[_ZDA_Y]))
+    except IndexError:
+        date = None  # a date seen before: its three fields were sound
     if date is None:
+        key = tuple(_field(data, i) for i in _ZDA[1:])
         try:
             date = datetime.date(int(key[2]), int(key[1]), int(key[0]))
         except ValueError:
@@ -538,6 +561,7 @@ _EPOCH = datetime.datetime(1970, 1, 1, tzinfo=datetime.timezone.utc)
 _EPOCH_DATE = datetime.date(1970, 1, 1)
 _US = datetime.timedelta(microseconds=1)
 _LAST = ('', 0)  # the last 'YYYY-MM-DDTHH:MM:SS' read and its ns
+_LAST_STAMP = (None, 0)  # the last whole stamp of that form and its ns
 _FRAC_SCALE = [10 ** (9 - k) for k in range(10)]
 
 
@@ -568,20 +592,27 @@ def parse_iso_stamp_ns(text):
     ValueError
         If it is not an ISO 8601 date and time.
     """
-    global _LAST
+    global _LAST, _LAST_STAMP
+    last = _LAST_STAMP  # one tuple, replaced whole: safe across threads
+    if text == last[0]:
+        return last[1]  # a cycle's sentences often share their stamp
     # the loggers' form, YYYY-MM-DDTHH:MM:SS.f...Z, without datetime arithmetic, the
     # seconds cached (consecutive lines share them): a third of a line's cost otherwise
     if text[-1:] == 'Z' and text[19:20] == '.':
         frac = text[20:-1]
         if frac.isascii() and frac.isdigit() and len(frac) <= 9:
             head = text[:19]
-            last = _LAST  # one tuple, replaced whole: safe across threads
+            last = _LAST
             if head == last[0]:
-                return last[1] + int(frac) * _FRAC_SCALE[len(frac)]
+                ns = last[1] + int(frac) * _FRAC_SCALE[len(frac)]
+                _LAST_STAMP = (text, ns)
+                return ns
             sec = _seconds(head)
             if sec is not None:
                 _LAST = (head, sec)
-                return sec + int(frac) * _FRAC_SCALE[len(frac)]
+                ns = sec + int(frac) * _FRAC_SCALE[len(frac)]
+                _LAST_STAMP = (text, ns)
+                return ns
     extra_ns = 0
     dot = text.find('.')
     if dot > 0:

@@ -62,7 +62,7 @@ _NS = 1_000_000_000
 _DAY_NS = 86_400 * _NS
 _DEG = math.pi / 180.0
 _EPOCH_DATE = datetime.date(1970, 1, 1)
-_NAN3 = None
+_DEFAULT_CONVENTION = _conv.Convention()
 
 
 class AttitudeSample(NamedTuple):
@@ -117,6 +117,15 @@ class HeadingSample(NamedTuple):
     talker: str
     source: str
     gyrocompass: bool
+
+
+_RATES = AttitudeSample._fields.index('rates')
+_make_attitude = AttitudeSample._make
+
+
+def _with_rates(sample, rates):
+    """``sample._replace(rates=rates)``, at half its cost."""
+    return _make_attitude(sample[:_RATES] + (rates,) + sample[_RATES + 1 :])
 
 
 class _DeviceClock:
@@ -291,7 +300,7 @@ class MotionReader:
 
     def _attitude(self, rec, recv_ns):
         self._last_att_recv = None
-        conv = self.conventions.get(rec.kind, _conv.Convention())
+        conv = self.conventions.get(rec.kind, _DEFAULT_CONVENTION)
         heading = rec.heading_deg
         quality = rec.quality
         yaw_quality = 0
@@ -331,7 +340,7 @@ class MotionReader:
         if rates is None:
             rot = self._rot_for(None, recv_ns)
             if rot == rot:
-                sample = sample._replace(rates=(math.nan, math.nan, rot))
+                sample = _with_rates(sample, (math.nan, math.nan, rot))
             if self.expect_rates:
                 self._pending = sample
                 return ()
@@ -344,7 +353,7 @@ class MotionReader:
         if p is not None:
             self._pending = None
             if recv_ns - p.stamp_ns <= self.cycle_ns:
-                return (p._replace(rates=rates),)
+                return (_with_rates(p, rates),)
             self._pre_rates = (recv_ns, rates)
             return (p,)  # too late for it
         if self._last_att_recv is not None and recv_ns - self._last_att_recv <= self.cycle_ns:
