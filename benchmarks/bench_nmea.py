@@ -7,9 +7,10 @@
    :class:`gyro_nodes.sensors.reader.MotionReader` (stamps, checksums, fields checked,
    REP-103 conversion, cycle assembly, counters) against the chosen library's own bare
    loop over the same lines (``pynmea2.parse(sentence, check=True)`` after splitting the
-   stamp off): the ratio of the two CPU times, target 1.5. Best of ``--repeat`` runs
-   (the machine is shared). ``--hours 24`` is the issue's 24 h log (about 4 GB of memory
-   for the lines and a few minutes); the default is 1 h (180 000 lines).
+   stamp off): the ratio of the two CPU times, target 1.5. Best of ``--repeat`` runs of
+   each, taken in turn (the machine is shared). ``--hours 24`` is the issue's 24 h log
+   (about 4 GB of memory for the lines and a few minutes); the default is 1 h (180 000
+   lines).
    Then **the whole import** (:func:`gyro_nodes.offline.nmea_log.import_logs`: the file
    read, the reader, the Imu values, the bag written) against the bare parse loop over the
    same file (the issue's target: within 1.5x).
@@ -85,6 +86,14 @@ def seapath_lines(hours, rate_hz=10.0, seed=18):
     return out
 
 
+def _interleaved(cpu, bare, other, repeat):
+    """Best CPU times of ``bare`` and ``other``, run in turn (bare, other, bare, ...): on a
+    shared machine both see the same spells of load, which best-of runs of one then the
+    other do not."""
+    times = [(cpu(bare), cpu(other)) for _ in range(repeat)]
+    return min(t[0] for t in times), min(t[1] for t in times)
+
+
 def bench_reader(lines, repeat):
     import pynmea2
 
@@ -110,8 +119,7 @@ def bench_reader(lines, repeat):
         fn()
         return time.process_time() - t
 
-    bare_s = min(cpu(bare) for _ in range(repeat))
-    reader_s = min(cpu(reader) for _ in range(repeat))
+    bare_s, reader_s = _interleaved(cpu, bare, reader, repeat)
     return {
         'lines': len(lines),
         'bare_parse_s': bare_s,
@@ -151,8 +159,7 @@ def bench_import(lines, repeat):
             fn()
             return time.process_time() - t
 
-        bare_s = min(cpu(bare) for _ in range(repeat))
-        import_s = min(cpu(whole) for _ in range(repeat))
+        bare_s, import_s = _interleaved(cpu, bare, whole, repeat)
         size = path.stat().st_size
     return {
         'lines': len(lines),

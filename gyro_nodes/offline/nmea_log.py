@@ -27,6 +27,8 @@ two headings as arrays for the gyrocompass's measured error
 No rclpy; msgs_util only to write the bag.
 """
 
+import contextlib
+import gc
 import json
 import os
 from dataclasses import dataclass, field
@@ -58,7 +60,7 @@ REFERENCE_TOPIC = 'heading/reference'
 _TOPICS = (ATTITUDE_TOPIC, GYROCOMPASS_TOPIC, REFERENCE_TOPIC)
 _NS = 1_000_000_000
 _SNIFF_LINES = 20
-_BLOCK = 65_536  # samples turned into arrays at once (bounds the memory of a long log)
+_BLOCK = 4096  # samples turned into arrays at once (bounds the memory of a long log)
 
 
 @dataclass
@@ -156,6 +158,44 @@ def _stamped(samples, device, latency_ns):
     return t - np.int64(latency_ns), samples
 
 
+def _read_file(path, reader, rows, device, latency_ns):
+    """Append one file's stamps and values to ``rows`` (``topic -> (stamp arrays, value
+    arrays)``), a block at a time; returns the samples dropped for want of a device time."""
+    dropped = 0
+    for block in _file_samples(path, reader):
+        att = [s for s in block if type(s) is AttitudeSample]
+        gyr = [s for s in block if type(s) is not AttitudeSample and s.gyrocompass]
+        ref = [s for s in block if type(s) is not AttitudeSample and not s.gyrocompass]
+        for topic, samples, values in (
+            (ATTITUDE_TOPIC, att, attitude_imu_array),
+            (GYROCOMPASS_TOPIC, gyr, heading_imu_array),
+            (REFERENCE_TOPIC, ref, heading_imu_array),
+        ):
+            t, kept = _stamped(samples, device, latency_ns)
+            dropped += len(samples) - len(kept)
+            if kept:
+                rows[topic][0].append(t)
+                rows[topic][1].append(values(kept))
+    return dropped
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """The cyclic garbage collector off for the read (and on again after, if it was on).
+
+    The reader makes some ten tracked tuples and lists a line and keeps a block of samples
+    alive: the collector's passes over them were a tenth of the import's time (0.5 us of
+    4.9 us a line, the 1 h benchmark log), and none of them is ever part of a cycle.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def read_logs(
     paths,
     *,
@@ -203,33 +243,23 @@ def read_logs(
     ]
     rows = {t: ([], []) for t in _TOPICS}
     dropped = 0
-    for path, reader in zip(paths, readers, strict=True):
-        for block in _file_samples(path, reader):
-            att = [s for s in block if type(s) is AttitudeSample]
-            gyr = [s for s in block if type(s) is not AttitudeSample and s.gyrocompass]
-            ref = [s for s in block if type(s) is not AttitudeSample and not s.gyrocompass]
-            for topic, samples, values in (
-                (ATTITUDE_TOPIC, att, attitude_imu_array),
-                (GYROCOMPASS_TOPIC, gyr, heading_imu_array),
-                (REFERENCE_TOPIC, ref, heading_imu_array),
-            ):
-                t, kept = _stamped(samples, device, latency_ns)
-                dropped += len(samples) - len(kept)
-                if kept:
-                    rows[topic][0].append(t)
-                    rows[topic][1].append(values(kept))
-        log.counts[path] = {
-            **reader.counts.as_dict(),
-            **{f'quality_{k}': v for k, v in reader.quality.as_dict().items()},
-        }
+    with _collector_paused():
+        for path, reader in zip(paths, readers, strict=True):
+            dropped += _read_file(path, reader, rows, device, latency_ns)
+            log.counts[path] = {
+                **reader.counts.as_dict(),
+                **{f'quality_{k}': v for k, v in reader.quality.as_dict().items()},
+            }
     log.dropped_no_device_time = dropped
     for topic, (ts, vs) in rows.items():
         if not ts:
             continue
         t = np.concatenate(ts)
         v = np.concatenate(vs)
-        order = np.argsort(t, kind='stable')  # several files: one time line per topic
-        log.topics[topic] = (t[order], v[order])
+        if (t[1:] < t[:-1]).any():  # several files: one time line per topic
+            order = np.argsort(t, kind='stable')
+            t, v = t[order], v[order]
+        log.topics[topic] = (t, v)
     return log
 
 

@@ -161,6 +161,7 @@ _THS = [_TALKER['THS'].name_to_idx[k] for k in ('heading', 'mode')]
 _ROT = [_TALKER['ROT'].name_to_idx[k] for k in ('rate_of_turn', 'status')]
 _ZDA = [_TALKER['ZDA'].name_to_idx[k] for k in ('timestamp', 'day', 'month', 'year')]
 _GGA = _TALKER['GGA'].name_to_idx['timestamp']
+_LAST_HMS = (None, 0)  # the last sound 'hhmmss' of a ZDA or GGA and its ns
 _DATES = {}  # ZDA (day, month, year) texts -> date
 #: THS mode indicator -> quality: autonomous normal; estimated (dead reckoning) and manual
 #: reduced; simulator and not valid invalid.
@@ -210,18 +211,31 @@ def _rate(v):
 
 def _time_of_day_ns(text):
     """``hhmmss[.s...]`` -> ns since midnight (checked)."""
-    if len(text) < 6 or not text[:6].isdigit():
+    global _LAST_HMS
+    head = text[:6]
+    last = _LAST_HMS  # one tuple, replaced whole: safe across threads
+    if head == last[0]:  # consecutive times share their second (a sound one)
+        return last[1] + _fraction_ns(text)
+    if len(text) < 6 or not head.isdigit():
         raise Reject('garbled')
     hh, mm, ss = int(text[:2]), int(text[2:4]), int(text[4:6])
+    frac_ns = _fraction_ns(text)
+    if hh > 23 or mm > 59 or ss > 60:
+        raise Reject('out_of_range')
+    sec_ns = ((hh * 60 + mm) * 60 + ss) * 1_000_000_000
+    _LAST_HMS = (head, sec_ns)
+    return sec_ns + frac_ns
+
+
+def _fraction_ns(text):
+    """The ns of ``hhmmss[.s...]``'s fraction (checked)."""
     frac_ns = 0
     if len(text) > 6:
         frac = text[7:]
         if text[6] != '.' or (frac and not frac.isdigit()):
             raise Reject('garbled')
         frac_ns = int((frac + '000000000')[:9]) if frac else 0
-    if hh > 23 or mm > 59 or ss > 60:
-        raise Reject('out_of_range')
-    return ((hh * 60 + mm) * 60 + ss) * 1_000_000_000 + frac_ns
+    return frac_ns
 
 
 def decode(text, allow_missing_checksum=False):
@@ -516,6 +530,7 @@ _FAST_TALKER = {
 }
 _TALKER_ID = frozenset('ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789')
 _XOR = operator.xor
+_PAD = [bytes(-k % 8) for k in range(8)]  # zero bytes to a multiple of 8
 
 
 def _frame_common(s):
@@ -552,7 +567,14 @@ def _frame_common(s):
         return None
     if handler is None:
         return None
-    if reduce(_XOR, body.encode(), 0) != cs:
+    # the XOR of the bytes, 8 at a time (zero bytes padded: XOR with 0 is nothing), then
+    # of the 8 bytes of the result: a quarter of a byte-by-byte reduce's cost
+    b = body.encode()
+    x = reduce(_XOR, memoryview(b + _PAD[len(b) & 7]).cast('Q'), 0)
+    x ^= x >> 32
+    x ^= x >> 16
+    x ^= x >> 8
+    if x & 0xFF != cs:
         raise Reject('checksum')
     return handler, data, talker
 

@@ -366,6 +366,8 @@ class MotionReader:
 
     def _rot_for(self, talker, recv_ns):
         """The z rate of a recent ROT (of ``talker``, or of any talker for None)."""
+        if not self._rot:
+            return math.nan
         items = self._rot.items() if talker is None else [(talker, self._rot.get(talker))]
         for _, v in items:
             if v is not None and recv_ns - v[0] <= self.cycle_ns:
