@@ -157,14 +157,12 @@ class _DeviceClock:
         self.anchor.clear()
 
     def stamp(self, key, recv_ns):
-        src = None
-        for kind in ('ZDA', 'GGA'):
-            v = self.last[kind]
-            if v is not None and 0 <= recv_ns - v[1] <= self.max_age_ns:
-                src = v
-                break
-        if src is None:
-            return None
+        last = self.last
+        src = last['ZDA']  # preferred to a GGA
+        if src is None or not 0 <= recv_ns - src[1] <= self.max_age_ns:
+            src = last['GGA']
+            if src is None or not 0 <= recv_ns - src[1] <= self.max_age_ns:
+                return None
         a = self.anchor.get(key)
         if a is None or a[0] != src[0]:
             self.anchor[key] = (src[0], recv_ns)
@@ -300,11 +298,10 @@ class MotionReader:
 
     def _attitude(self, rec, recv_ns):
         self._last_att_recv = None
-        conv = self.conventions.get(rec.kind, _DEFAULT_CONVENTION)
-        heading = rec.heading_deg
-        quality = rec.quality
+        kind, _, roll_deg, pitch_deg, heading, std_deg, quality = rec
+        conv = self.conventions.get(kind, _DEFAULT_CONVENTION)
         yaw_quality = 0
-        if rec.kind == 'PSXN23':
+        if kind == 'PSXN23':
             q = self._sxn_quality
             if q is not None:
                 quality, yaw_quality = q.roll_pitch, q.heading
@@ -322,10 +319,10 @@ class MotionReader:
             qc['attitude_yaw_invalid'] += 1
         elif yaw_quality == 1:
             qc['attitude_yaw_reduced'] += 1
-        roll, pitch, yaw = _conv.device_to_rep103(rec.roll_deg, rec.pitch_deg, heading, conv)
+        roll, pitch, yaw = _conv.device_to_rep103(roll_deg, pitch_deg, heading, conv)
         std = None
-        if rec.std_deg is not None:
-            std = tuple(v * _DEG for v in rec.std_deg)
+        if std_deg is not None:
+            std = tuple(v * _DEG for v in std_deg)
         rates = None
         pre = self._pre_rates
         self._pre_rates = None
@@ -335,7 +332,7 @@ class MotionReader:
         if device is None:
             qc['no_device_time'] += 1
         sample = AttitudeSample(
-            recv_ns, device, roll, pitch, yaw, rates, quality, yaw_quality, std, rec.kind
+            recv_ns, device, roll, pitch, yaw, rates, quality, yaw_quality, std, kind
         )
         if rates is None:
             rot = self._rot_for(None, recv_ns)
@@ -348,7 +345,7 @@ class MotionReader:
         return (sample,)
 
     def _rates(self, rec, recv_ns):
-        rates = _conv.device_rates_to_rep103(rec.roll_deg_s, rec.pitch_deg_s, rec.yaw_deg_s)
+        rates = _conv.device_rates_to_rep103(*rec)
         p = self._pending
         if p is not None:
             self._pending = None
@@ -375,8 +372,8 @@ class MotionReader:
         return math.nan
 
     def _heading(self, rec, recv_ns):
-        gyro = rec.talker in self.gyrocompass_talkers
-        quality = rec.quality
+        kind, talker, heading_deg, quality = rec
+        gyro = talker in self.gyrocompass_talkers
         if not gyro and self._sxn_quality is not None:
             quality = max(quality, self._sxn_quality.heading)
         qc = self.quality.counts
@@ -384,19 +381,19 @@ class MotionReader:
             qc['heading_invalid'] += 1
             return ()
         qc['heading_reduced' if quality == 1 else 'heading_normal'] += 1
-        device = self._clock.stamp(('heading', rec.talker), recv_ns)
+        device = self._clock.stamp(('heading', talker), recv_ns)
         if device is None:
             qc['no_device_time'] += 1
         return (
             HeadingSample(
                 recv_ns,
                 device,
-                _conv.heading_to_yaw(rec.heading_deg),
-                rec.heading_deg,
-                self._rot_for(rec.talker, recv_ns),
+                _conv.heading_to_yaw(heading_deg),
+                heading_deg,
+                self._rot_for(talker, recv_ns),
                 quality,
-                rec.talker,
-                rec.kind,
+                talker,
+                kind,
                 gyro,
             ),
         )
