@@ -125,9 +125,10 @@ def is_logger_file(path):
     return False
 
 
-def _file_samples(path, reader, block=_BLOCK):
+def _file_samples(path, reader):
     """The samples of one logger file, in the order the reader gives them, in lists of
-    about ``block`` (the per-sample work is done on arrays of a block at once)."""
+    about ``_BLOCK`` (the per-sample work is done on arrays of a block at once)."""
+    block = _BLOCK
     feed = reader.feed_logger_line
     out = []
     extend = out.extend
