@@ -22,7 +22,44 @@ Against it: its last release is from January 2023 (``pynmeagps`` released monthl
 2025-26), and its attribute access swallows conversion errors (it returns the raw text).
 So the fields are read here from the sentence's ``data`` by the indices of the library's
 own field tables, and converted with checks (:func:`_num`); the parse is one call. If the
-library went away, the one function to replace is :func:`decode`.
+library went away, the one function to replace is :func:`decode_library`.
+
+Speed: the hot sentences framed by hand
+---------------------------------------
+Issue 18 asks for ``gyro-errors import`` of a 24 h, 10 Hz Seapath log (4.32 M lines) within
+1.5x of the library's own bare loop (``pynmea2.parse(sentence, check=True)``, about 3.7 us
+a line here). Measured on the benchmark's 1 h log (``benchmarks/bench_nmea.py``,
+docs/benchmarks.md), the library's parse *inside* :func:`decode` cost about as much as the
+whole budget: decoding alone was 1.27x the bare loop (4.7 us a line: the parse, its regular
+expressions, its checksum byte by byte, its sentence object, then the field checks), and the
+import 2.6x. No work of the reader can be removed to make room (stamps, checksums, checks,
+conversion, cycles and counters are the point of it), so the parse of the few sentences of
+a motion sensor's cycle is done here by hand, where a line is in their exact common form:
+
+- :func:`_frame_common` takes a stripped ASCII ``$...*hh`` line of ``$PSXN,<subtype>,...``
+  or of a talker sentence ``$TTSSS,...`` (``TT`` upper-case letters or digits, the first
+  not ``P``, which would make it proprietary; ``SSS`` one of the library's talker types
+  whose class it builds plainly: ``HDT``, ``ZDA``, ``GGA``, ``ROT``, ``THS``, and those of
+  no use here, ``RMC``, ``VTG``...) with no other ``*``. On such a line the library's
+  pattern gives exactly: the checksum over the text between ``$`` and ``*`` (hex digits
+  of either case), the sentence's class from ``SSS`` or from the Seapath subtype, and the
+  data list (what follows ``PSXN`` or ``TTSSS,``, split at commas). :func:`_frame_common`
+  gives the same three, and the same field decoder (``_psxn23`` and the others) takes the
+  list: only the framing is written twice;
+- every other line (lower-case, ``*`` inside, no checksum, a query, an unknown type, other
+  manufacturers, TSS1...) goes to :func:`decode_library`, which is ``pynmea2``'s parse as
+  before; ``pynmea2`` stays the library and the reference;
+- the checksum XORs the bytes 8 at a time (a ``memoryview`` of 64-bit words, the text
+  padded with zero bytes): 0.3 us a line where a byte-by-byte reduce takes 0.4.
+
+Measured (1 h log, the machine shared, best of 60 interleaved runs): a line through
+:func:`decode` 2.2 us against 4.6 us through :func:`decode_library` and 4.0 us for the bare
+``pynmea2.parse``; with the reader's other savings (see :mod:`.reader`,
+:mod:`gyro_nodes.offline.nmea_log`) the reader went from 1.86x to 1.08x the bare loop and the
+import from 2.62x to 1.3-1.4x. ``tests/test_nmea_fast_path.py`` checks, on the shared logs,
+generated lines in several number formats, the fuzz lines and edge cases of the framing,
+that both paths give the same record (bit for bit) or the same reject reason for every line,
+and the reader the same counts and samples.
 
 TSS1 is not NMEA: a fixed-width line without a checksum (``:XXAAAA SMHHHHQMRRRR SMPPPP``),
 decoded by hand here; its layout is its only check (every column is checked).
