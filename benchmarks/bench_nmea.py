@@ -9,8 +9,8 @@
    loop over the same lines (``pynmea2.parse(sentence, check=True)`` after splitting the
    stamp off): the ratio of the two CPU times, target 1.5. Best of ``--repeat`` runs of
    each, taken in turn (the machine is shared). ``--hours 24`` is the issue's 24 h log
-   (about 4 GB of memory for the lines and a few minutes); the default is 1 h (180 000
-   lines).
+   (2.1 GB of memory at the peak, for the lines and one import; 6 minutes with the node's
+   run); the default is 1 h (180 000 lines).
    Then **the whole import** (:func:`gyro_nodes.offline.nmea_log.import_logs`: the file
    read, the reader, the Imu values, the bag written) against the bare parse loop over the
    same file (the issue's target: within 1.5x).
