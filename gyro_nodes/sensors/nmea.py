@@ -49,8 +49,8 @@ a motion sensor's cycle is done here by hand, where a line is in their exact com
 - every other line (lower-case, ``*`` inside, no checksum, a query, an unknown type, other
   manufacturers, TSS1...) goes to :func:`decode_library`, which is ``pynmea2``'s parse as
   before; ``pynmea2`` stays the library and the reference;
-- the checksum XORs the bytes 8 at a time (a ``memoryview`` of 64-bit words, the text
-  padded with zero bytes): 0.3 us a line where a byte-by-byte reduce takes 0.4.
+- the checksum is the library's XOR, over the bytes of the text instead of ``ord`` of its
+  characters (0.4 us a line of the benchmark's log).
 
 Measured (1 h log, the machine shared, best of 60 interleaved runs): a line through
 :func:`decode` 2.2 us against 4.6 us through :func:`decode_library` and 4.0 us for the bare
@@ -567,7 +567,6 @@ _FAST_TALKER = {
 }
 _TALKER_ID = frozenset('ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789')
 _XOR = operator.xor
-_PAD = [bytes(-k % 8) for k in range(8)]  # zero bytes to a multiple of 8
 
 
 def _frame_common(s):
@@ -604,14 +603,9 @@ def _frame_common(s):
         return None
     if handler is None:
         return None
-    # the XOR of the bytes, 8 at a time (zero bytes padded: XOR with 0 is nothing), then
-    # of the 8 bytes of the result: a quarter of a byte-by-byte reduce's cost
-    b = body.encode()
-    x = reduce(_XOR, memoryview(b + _PAD[len(b) & 7]).cast('Q'), 0)
-    x ^= x >> 32
-    x ^= x >> 16
-    x ^= x >> 8
-    if x & 0xFF != cs:
+    # byte by byte (the bytes of an ASCII str are its characters): 8 bytes at a time
+    # through a memoryview of 64-bit words was slower on these 14-30 character sentences
+    if reduce(_XOR, body.encode(), 0) != cs:
         raise Reject('checksum')
     return handler, data, talker
 
