@@ -29,10 +29,10 @@ Speed: the hot sentences framed by hand
 Issue 18 asks for ``gyro-errors import`` of a 24 h, 10 Hz Seapath log (4.32 M lines) within
 1.5x of the library's own bare loop (``pynmea2.parse(sentence, check=True)``, about 3.7 us
 a line here). Measured on the benchmark's 1 h log (``benchmarks/bench_nmea.py``,
-docs/benchmarks.md), the library's parse *inside* :func:`decode` cost about as much as the
-whole budget: decoding alone was 1.27x the bare loop (4.7 us a line: the parse, its regular
-expressions, its checksum byte by byte, its sentence object, then the field checks), and the
-import 2.6x. No work of the reader can be removed to make room (stamps, checksums, checks,
+docs/benchmarks.md), the library's parse *inside* :func:`decode` took most of the budget:
+decoding alone was 1.2-1.3x the bare loop (4.5-4.7 us a line: the parse, its regular
+expressions, its checksum, its sentence object, then the field checks), and the import
+2.6x. No work of the reader can be removed to make room (stamps, checksums, checks,
 conversion, cycles and counters are the point of it), so the parse of the few sentences of
 a motion sensor's cycle is done here by hand, where a line is in their exact common form:
 
@@ -52,14 +52,15 @@ a motion sensor's cycle is done here by hand, where a line is in their exact com
 - the checksum is the library's XOR, over the bytes of the text instead of ``ord`` of its
   characters (0.4 us a line of the benchmark's log).
 
-Measured (1 h log, the machine shared, best of 60 interleaved runs): a line through
-:func:`decode` 2.2 us against 4.6 us through :func:`decode_library` and 4.0 us for the bare
-``pynmea2.parse``; with the reader's other savings (see :mod:`.reader`,
-:mod:`gyro_nodes.offline.nmea_log`) the reader went from 1.86x to 1.08x the bare loop and the
-import from 2.62x to 1.3-1.4x. ``tests/test_nmea_fast_path.py`` checks, on the shared logs,
-generated lines in several number formats, the fuzz lines and edge cases of the framing,
-that both paths give the same record (bit for bit) or the same reject reason for every line,
-and the reader the same counts and samples.
+Measured (10 000 lines of the benchmark's log, best of 60 interleaved runs, load 3-5): a
+line through :func:`decode` 1.96 us against 4.35 us through :func:`decode_library` (4.52
+before, all of it through the library) and 3.83 us for the bare ``pynmea2.parse``; with
+the reader's other savings (:mod:`.reader`, :mod:`gyro_nodes.offline.nmea_log`) the reader
+went from 1.67x to 1.09x the bare loop on the 24 h log and the import from 2.60x to 1.37x.
+``tests/test_nmea_fast_path.py`` checks, on the shared logs, generated lines in several
+number formats, the fuzz lines and edge cases of the framing, that both paths give the same
+record (bit for bit) or the same reject reason for every line, and the reader the same
+counts and samples.
 
 TSS1 is not NMEA: a fixed-width line without a checksum (``:XXAAAA SMHHHHQMRRRR SMPPPP``),
 decoded by hand here; its layout is its only check (every column is checked).
