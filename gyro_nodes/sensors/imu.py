@@ -4,9 +4,10 @@ The ``motion_sensor`` node publishes these, a message at a time
 (:func:`attitude_imu_values`, :func:`heading_imu_values`), and ``gyro-errors import``
 writes them into a bag, a block of samples at a time (:func:`attitude_imu_array`,
 :func:`heading_imu_array`: the same bits row for row, tests/test_nmea_import_arrays.py; the
-message-by-message form cost the import 2.8 us a line of its log, 0.7 of the bare parse),
-so the two give the same bytes (:mod:`gyro_nodes.nodes.motion_sensor` documents the
-fields; no ROS here, the message layout is :mod:`msgs_util.cdr`'s, ``orientation`` (4),
+message-by-message lists, and the collector's passes over them, cost the import 2.8 us a
+line of its log, three quarters of the bare parse), so the two give the same bytes
+(:mod:`gyro_nodes.nodes.motion_sensor` documents the fields; no ROS here, the message
+layout is :mod:`msgs_util.cdr`'s, ``orientation`` (4),
 ``orientation_covariance`` (9), ``angular_velocity`` (3) and its covariance (9),
 ``linear_acceleration`` (3) and its covariance (9)).
 
