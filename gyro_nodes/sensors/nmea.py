@@ -56,7 +56,8 @@ Measured (10 000 lines of the benchmark's log, best of 60 interleaved runs, load
 line through :func:`decode` 1.96 us against 4.35 us through :func:`decode_library` (4.52
 before, all of it through the library) and 3.83 us for the bare ``pynmea2.parse``; with
 the reader's other savings (:mod:`.reader`, :mod:`gyro_nodes.offline.nmea_log`) the reader
-went from 1.67x to 1.09x the bare loop on the 24 h log and the import from 2.60x to 1.37x.
+went from 1.67x to 1.05x the bare loop on the 24 h log and the import from 2.60x to 1.20x
+(1.37x in a run at a higher load).
 ``tests/test_nmea_fast_path.py`` checks, on the shared logs, generated lines in several
 number formats, the fuzz lines and edge cases of the framing, that both paths give the same
 record (bit for bit) or the same reject reason for every line, and the reader the same
