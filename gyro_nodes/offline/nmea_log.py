@@ -30,6 +30,8 @@ two headings as arrays for the gyrocompass's measured error
 No rclpy; msgs_util only to write the bag.
 """
 
+import contextlib
+import gc
 import json
 import os
 from dataclasses import dataclass, field
@@ -38,14 +40,9 @@ import numpy as np
 
 from ..core.errors import ParameterError
 from ..pipeline.param_records import motion_sensor_record_json
-from ..sensors.imu import (
-    STAMP_MODES,
-    attitude_imu_values,
-    heading_imu_values,
-    sample_stamp_ns,
-)
+from ..sensors.imu import STAMP_MODES, attitude_imu_array, heading_imu_array
 from ..sensors.nmea import parse_iso_stamp_ns
-from ..sensors.reader import MotionReader
+from ..sensors.reader import AttitudeSample, MotionReader
 from .topics import IMU, QOS_DATA, QOS_LATCHED, STRING, chunk_ns, qos
 
 __all__ = [
@@ -67,6 +64,7 @@ REFERENCE_TOPIC = 'heading/reference'
 _TOPICS = (ATTITUDE_TOPIC, GYROCOMPASS_TOPIC, REFERENCE_TOPIC)
 _NS = 1_000_000_000
 _SNIFF_LINES = 20
+_BLOCK = 4096  # samples turned into arrays at once (bounds the memory of a long log)
 
 
 @dataclass
@@ -136,15 +134,75 @@ def is_logger_file(path):
 
 
 def _file_samples(path, reader):
-    """The samples of one logger file, in the order the reader gives them."""
+    """The samples of one logger file, in the order the reader gives them, in lists of
+    about ``_BLOCK`` (the per-sample work is done on arrays of a block at once)."""
+    block = _BLOCK
     feed = reader.feed_logger_line
+    out = []
+    extend = out.extend
     with open(path, encoding='ascii', errors='replace', newline=None) as f:
         for line in f:
             line = line.rstrip('\r\n')
             if not line.strip():
                 continue  # blank lines are not lines (as the node's file source)
-            yield from feed(line)
-    yield from reader.flush()
+            samples = feed(line)
+            if samples:
+                extend(samples)
+                if len(out) >= block:
+                    yield out
+                    out = []
+                    extend = out.extend
+    out.extend(reader.flush())
+    yield out
+
+
+def _stamped(samples, device, latency_ns):
+    """``(stamps_ns int64, samples kept)``: :func:`sample_stamp_ns` of each (those without
+    a device time dropped in ``device`` mode)."""
+    if device:
+        kept = [s for s in samples if s.device_ns is not None]
+        t = np.fromiter((s.device_ns for s in kept), np.int64, len(kept))
+        return t, kept
+    t = np.fromiter((s.stamp_ns for s in samples), np.int64, len(samples))
+    return t - np.int64(latency_ns), samples
+
+
+def _read_file(path, reader, rows, device, latency_ns):
+    """Append one file's stamps and values to ``rows`` (``topic -> (stamp arrays, value
+    arrays)``), a block at a time; returns the samples dropped for want of a device time."""
+    dropped = 0
+    for block in _file_samples(path, reader):
+        att = [s for s in block if type(s) is AttitudeSample]
+        gyr = [s for s in block if type(s) is not AttitudeSample and s.gyrocompass]
+        ref = [s for s in block if type(s) is not AttitudeSample and not s.gyrocompass]
+        for topic, samples, values in (
+            (ATTITUDE_TOPIC, att, attitude_imu_array),
+            (GYROCOMPASS_TOPIC, gyr, heading_imu_array),
+            (REFERENCE_TOPIC, ref, heading_imu_array),
+        ):
+            t, kept = _stamped(samples, device, latency_ns)
+            dropped += len(samples) - len(kept)
+            if kept:
+                rows[topic][0].append(t)
+                rows[topic][1].append(values(kept))
+    return dropped
+
+
+@contextlib.contextmanager
+def _collector_paused():
+    """The cyclic garbage collector off for the read (and on again after, if it was on).
+
+    The reader makes some ten tracked tuples and lists a line and keeps a block of samples
+    alive: the collector's passes over them were a tenth of the import's time (0.5 us of
+    4.9 us a line, the 1 h benchmark log), and none of them is ever part of a cycle.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def read_logs(
@@ -199,37 +257,24 @@ def read_logs(
         for _ in paths
     ]
     rows = {t: ([], []) for t in _TOPICS}
-    att_t, att_v = rows[ATTITUDE_TOPIC]
-    gyr_t, gyr_v = rows[GYROCOMPASS_TOPIC]
-    ref_t, ref_v = rows[REFERENCE_TOPIC]
     dropped = 0
-    for path, reader in zip(paths, readers, strict=True):
-        for s in _file_samples(path, reader):
-            t = sample_stamp_ns(s, device, latency_ns)
-            if t is None:
-                dropped += 1
-                continue
-            if hasattr(s, 'roll'):
-                att_t.append(t)
-                att_v.append(attitude_imu_values(s))
-            elif s.gyrocompass:
-                gyr_t.append(t)
-                gyr_v.append(heading_imu_values(s))
-            else:
-                ref_t.append(t)
-                ref_v.append(heading_imu_values(s))
-        log.counts[path] = {
-            **reader.counts.as_dict(),
-            **{f'quality_{k}': v for k, v in reader.quality.as_dict().items()},
-        }
+    with _collector_paused():
+        for path, reader in zip(paths, readers, strict=True):
+            dropped += _read_file(path, reader, rows, device, latency_ns)
+            log.counts[path] = {
+                **reader.counts.as_dict(),
+                **{f'quality_{k}': v for k, v in reader.quality.as_dict().items()},
+            }
     log.dropped_no_device_time = dropped
     for topic, (ts, vs) in rows.items():
         if not ts:
             continue
-        t = np.asarray(ts, dtype=np.int64)
-        v = np.asarray(vs, dtype=float).reshape(-1, 37)
-        order = np.argsort(t, kind='stable')  # several files: one time line per topic
-        log.topics[topic] = (t[order], v[order])
+        t = np.concatenate(ts)
+        v = np.concatenate(vs)
+        if (t[1:] < t[:-1]).any():  # several files: one time line per topic
+            order = np.argsort(t, kind='stable')
+            t, v = t[order], v[order]
+        log.topics[topic] = (t, v)
     return log
 
 

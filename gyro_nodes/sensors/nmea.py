@@ -22,7 +22,46 @@ Against it: its last release is from January 2023 (``pynmeagps`` released monthl
 2025-26), and its attribute access swallows conversion errors (it returns the raw text).
 So the fields are read here from the sentence's ``data`` by the indices of the library's
 own field tables, and converted with checks (:func:`_num`); the parse is one call. If the
-library went away, the one function to replace is :func:`decode`.
+library went away, the one function to replace is :func:`decode_library`.
+
+Speed: the hot sentences framed by hand
+---------------------------------------
+Issue 18 asks for ``gyro-errors import`` of a 24 h, 10 Hz Seapath log (4.32 M lines) within
+1.5x of the library's own bare loop (``pynmea2.parse(sentence, check=True)``, about 3.7 us
+a line here). Measured on the benchmark's 1 h log (``benchmarks/bench_nmea.py``,
+docs/benchmarks.md), the library's parse *inside* :func:`decode` took most of the budget:
+decoding alone was 1.2-1.3x the bare loop (4.5-4.7 us a line: the parse, its regular
+expressions, its checksum, its sentence object, then the field checks), and the import
+2.6x. No work of the reader can be removed to make room (stamps, checksums, checks,
+conversion, cycles and counters are the point of it), so the parse of the few sentences of
+a motion sensor's cycle is done here by hand, where a line is in their exact common form:
+
+- :func:`_frame_common` takes a stripped ASCII ``$...*hh`` line of ``$PSXN,<subtype>,...``
+  or of a talker sentence ``$TTSSS,...`` (``TT`` upper-case letters or digits, the first
+  not ``P``, which would make it proprietary; ``SSS`` one of the library's talker types
+  whose class it builds plainly: ``HDT``, ``ZDA``, ``GGA``, ``ROT``, ``THS``, and those of
+  no use here, ``RMC``, ``VTG``...) with no other ``*``. On such a line the library's
+  pattern gives exactly: the checksum over the text between ``$`` and ``*`` (hex digits
+  of either case), the sentence's class from ``SSS`` or from the Seapath subtype, and the
+  data list (what follows ``PSXN`` or ``TTSSS,``, split at commas). :func:`_frame_common`
+  gives the same three, and the same field decoder (``_psxn23`` and the others) takes the
+  list: only the framing is written twice;
+- every other line (lower-case, ``*`` inside, no checksum, a query, an unknown type, other
+  manufacturers, TSS1...) goes to :func:`decode_library`, which is ``pynmea2``'s parse as
+  before; ``pynmea2`` stays the library and the reference;
+- the checksum is the library's XOR, over the bytes of the text instead of ``ord`` of its
+  characters (0.4 us a line of the benchmark's log).
+
+Measured (10 000 lines of the benchmark's log, best of 60 interleaved runs, load 3-5): a
+line through :func:`decode` 1.96 us against 4.35 us through :func:`decode_library` (4.52
+before, all of it through the library) and 3.83 us for the bare ``pynmea2.parse``; with
+the reader's other savings (:mod:`.reader`, :mod:`gyro_nodes.offline.nmea_log`) the reader
+went from 1.67x to 1.05x the bare loop on the 24 h log and the import from 2.60x to 1.20x
+(1.37x in a run at a higher load).
+``tests/test_nmea_fast_path.py`` checks, on the shared logs, generated lines in several
+number formats, the fuzz lines and edge cases of the framing, that both paths give the same
+record (bit for bit) or the same reject reason for every line, and the reader the same
+counts and samples.
 
 TSS1 is not NMEA: a fixed-width line without a checksum (``:XXAAAA SMHHHHQMRRRR SMPPPP``),
 decoded by hand here; its layout is its only check (every column is checked).
@@ -36,6 +75,8 @@ sentence of no use, or raises :class:`Reject` with the reason (see
 
 import datetime
 import math
+import operator
+from functools import reduce
 from typing import NamedTuple
 
 import pynmea2
@@ -51,6 +92,7 @@ __all__ = [
     'IGNORED',
     'Reject',
     'decode',
+    'decode_library',
     'decode_tss1',
     'parse_iso_stamp_ns',
     'split_logger_line',
@@ -158,11 +200,13 @@ _THS = [_TALKER['THS'].name_to_idx[k] for k in ('heading', 'mode')]
 _ROT = [_TALKER['ROT'].name_to_idx[k] for k in ('rate_of_turn', 'status')]
 _ZDA = [_TALKER['ZDA'].name_to_idx[k] for k in ('timestamp', 'day', 'month', 'year')]
 _GGA = _TALKER['GGA'].name_to_idx['timestamp']
+_LAST_HMS = (None, 0)  # the last sound 'hhmmss' of a ZDA or GGA and its ns
 _DATES = {}  # ZDA (day, month, year) texts -> date
 #: THS mode indicator -> quality: autonomous normal; estimated (dead reckoning) and manual
 #: reduced; simulator and not valid invalid.
 _THS_QUALITY = {'A': 0, 'E': 1, 'M': 1, 'S': 2, 'V': 2}
 _QUALITY_FLAGS = {'0': 0, '1': 1, '2': 2}
+_QUALITIES = {}  # PSXN,20's four flag texts -> Quality (filled below its class)
 
 
 def _field(data, i):
@@ -206,18 +250,31 @@ def _rate(v):
 
 def _time_of_day_ns(text):
     """``hhmmss[.s...]`` -> ns since midnight (checked)."""
-    if len(text) < 6 or not text[:6].isdigit():
+    global _LAST_HMS
+    head = text[:6]
+    last = _LAST_HMS  # one tuple, replaced whole: safe across threads
+    if head == last[0]:  # consecutive times share their second (a sound one)
+        return last[1] + _fraction_ns(text)
+    if len(text) < 6 or not head.isdigit():
         raise Reject('garbled')
     hh, mm, ss = int(text[:2]), int(text[2:4]), int(text[4:6])
+    frac_ns = _fraction_ns(text)
+    if hh > 23 or mm > 59 or ss > 60:
+        raise Reject('out_of_range')
+    sec_ns = ((hh * 60 + mm) * 60 + ss) * 1_000_000_000
+    _LAST_HMS = (head, sec_ns)
+    return sec_ns + frac_ns
+
+
+def _fraction_ns(text):
+    """The ns of ``hhmmss[.s...]``'s fraction (checked)."""
     frac_ns = 0
     if len(text) > 6:
         frac = text[7:]
         if text[6] != '.' or (frac and not frac.isdigit()):
             raise Reject('garbled')
         frac_ns = int((frac + '000000000')[:9]) if frac else 0
-    if hh > 23 or mm > 59 or ss > 60:
-        raise Reject('out_of_range')
-    return ((hh * 60 + mm) * 60 + ss) * 1_000_000_000 + frac_ns
+    return frac_ns
 
 
 def decode(text, allow_missing_checksum=False):
@@ -239,7 +296,32 @@ def decode(text, allow_missing_checksum=False):
     Reject
         With ``reason`` ``checksum``, ``no_checksum``, ``garbled``, ``truncated``,
         ``unknown`` or ``out_of_range``.
+
+    Notes
+    -----
+    A sentence of the hot kinds in their exact common form is framed and checksummed by
+    :func:`_frame_common` (module notes, *Speed*); every other goes to ``pynmea2``. Both
+    hand the same field list to the same field decoder.
     """
+    s = text.strip()
+    if not s or not s.isascii():
+        raise Reject('garbled')
+    c = s[0]
+    if c == '$':
+        framed = _frame_common(s)
+        if framed is not None:
+            handler, data, talker = framed
+            return handler(data, talker)
+    elif c == ':':
+        return decode_tss1(s)
+    else:
+        raise Reject('garbled')
+    return decode_library(s, allow_missing_checksum)
+
+
+def decode_library(text, allow_missing_checksum=False):
+    """:func:`decode` with every NMEA sentence framed by ``pynmea2`` (the reference of the
+    fast framing, and the path of every sentence that it does not take)."""
     s = text.strip()
     if not s or not s.isascii():
         raise Reject('garbled')
@@ -260,15 +342,17 @@ def decode(text, allow_missing_checksum=False):
     handler = _HANDLERS.get(type(msg))
     if handler is None:
         return IGNORED  # a sentence that pynmea2 knows and that is of no use here
-    return handler(msg)
+    talker = msg.talker if isinstance(msg, pynmea2.TalkerSentence) else ''
+    return handler(msg.data, talker)
 
 
 _R23, _P23, _H23 = _SXN23
+_Q0, _Q1, _Q2, _Q3 = _SXN20
+_ZDA_D, _ZDA_M, _ZDA_Y = _ZDA[1:]
 _RR24, _PR24, _YR24 = _SXN24
 
 
-def _psxn23(msg):
-    data = msg.data
+def _psxn23(data, talker):
     try:  # the common case in one go; anything odd is sorted out by the checked path
         roll, pitch, heading = float(data[_R23]), float(data[_P23]), float(data[_H23])
         if -90.0 <= roll <= 90.0 and -90.0 <= pitch <= 90.0 and 0.0 <= heading <= 360.0:
@@ -281,8 +365,7 @@ def _psxn23(msg):
     return Attitude('PSXN23', 'P', roll, pitch, heading, None, None)
 
 
-def _psxn24(msg):
-    data = msg.data
+def _psxn24(data, talker):
     m = MAX_RATE_DEG_S
     try:
         r, p, y = float(data[_RR24]), float(data[_PR24]), float(data[_YR24])
@@ -293,8 +376,13 @@ def _psxn24(msg):
     return Rates(*(_rate(_num(data, i)) for i in _SXN24))
 
 
-def _psxn20(msg):
-    data = msg.data
+def _psxn20(data, talker):
+    try:  # the common case: one look-up
+        q = _QUALITIES.get((data[_Q0], data[_Q1], data[_Q2], data[_Q3]))
+    except IndexError:
+        q = None
+    if q is not None:
+        return q
     flags = []
     for i in _SXN20:
         q = _QUALITY_FLAGS.get(_field(data, i))
@@ -304,52 +392,62 @@ def _psxn20(msg):
     return Quality(*flags)
 
 
-def _prdid(msg):
-    pitch, roll, heading = (_num(msg.data, i) for i in _RDID)
+_QUALITIES.update(
+    {
+        (a, b, c, d): Quality(*(_QUALITY_FLAGS[f] for f in (a, b, c, d)))
+        for a in '012'
+        for b in '012'
+        for c in '012'
+        for d in '012'
+    }
+)
+
+
+def _prdid(data, talker):
+    pitch, roll, heading = (_num(data, i) for i in _RDID)
     _angles(roll, pitch, heading)
     return Attitude('PRDID', 'P', roll, pitch, heading, None, None)
 
 
-def _unknown(msg):
+def _unknown(data, talker):
     raise Reject('unknown')  # a manufacturer's subtype, or a manufacturer, unknown
 
 
-def _hdt(msg):
-    data = msg.data
+def _hdt(data, talker):
     try:
         h = float(data[_HDT])
     except (ValueError, IndexError):
         h = _num(data, _HDT)  # says why
     if not 0.0 <= h <= 360.0:  # nan and inf too
         raise Reject('out_of_range')
-    return Heading('HDT', msg.talker, h, 0)
+    return Heading('HDT', talker, h, 0)
 
 
-def _ths(msg):
-    data = msg.data
+def _ths(data, talker):
     h = _num(data, _THS[0])
     q = _THS_QUALITY.get(_field(data, _THS[1]))
     if q is None or not 0.0 <= h <= 360.0:
         raise Reject('out_of_range')
-    return Heading('THS', msg.talker, h, q)
+    return Heading('THS', talker, h, q)
 
 
-def _rot(msg):
-    data = msg.data
+def _rot(data, talker):
     rot = _num(data, _ROT[0])
     status = data[_ROT[1]] if _ROT[1] < len(data) else ''
     if status not in ('A', 'V', ''):
         raise Reject('garbled')
     _rate(rot / 60.0)
-    return RateOfTurn(msg.talker, rot, status == 'A')
+    return RateOfTurn(talker, rot, status == 'A')
 
 
-def _zda(msg):
-    data = msg.data
+def _zda(data, talker):
     tod = _time_of_day_ns(_field(data, _ZDA[0]))
-    key = tuple(_field(data, i) for i in _ZDA[1:])
-    date = _DATES.get(key)
+    try:
+        date = _DATES.get((data[_ZDA_D], data[_ZDA_M], data[_ZDA_Y]))
+    except IndexError:
+        date = None  # a date seen before: its three fields were sound
     if date is None:
+        key = tuple(_field(data, i) for i in _ZDA[1:])
         try:
             date = datetime.date(int(key[2]), int(key[1]), int(key[0]))
         except ValueError:
@@ -357,15 +455,14 @@ def _zda(msg):
         if len(_DATES) > 1000:
             _DATES.clear()
         _DATES[key] = date
-    return DeviceTime('ZDA', msg.talker, tod, date)
+    return DeviceTime('ZDA', talker, tod, date)
 
 
-def _gga(msg):
-    return DeviceTime('GGA', msg.talker, _time_of_day_ns(_field(msg.data, _GGA)), None)
+def _gga(data, talker):
+    return DeviceTime('GGA', talker, _time_of_day_ns(_field(data, _GGA)), None)
 
 
-def _pashr(msg):
-    data = msg.data
+def _pashr(data, talker):
     roll = _num(data, _ASHRATT['roll'])
     pitch = _num(data, _ASHRATT['pitch'])
     heading = _num(data, _ASHRATT['true_heading'])
@@ -443,10 +540,83 @@ _HANDLERS = {
     pynmea2.ProprietarySentence: _unknown,
 }
 
+
+def _ignored(data, talker):
+    return IGNORED
+
+
+# -- the fast framing (module notes, *Speed*) -----------------------------------------
+#: the two checksum digits, either case (the library's pattern is case-insensitive)
+_HEX = {a + b: int(a + b, 16) for a in '0123456789ABCDEFabcdef' for b in '0123456789ABCDEFabcdef'}
+#: PSXN subtype (the library's ``SXN.__new__`` dispatch on ``data[1]``) -> decoder
+_FAST_SXN = {
+    name[3:]: _HANDLERS.get(cls, _ignored)
+    for name, cls in sxn.SXN.sentence_types.items()
+    if name.startswith('SXN')
+}
+#: talker sentence id -> decoder (IGNORED for the known ones of no use), for the classes
+#: that the library builds with the plain ``TalkerSentence`` constructor; an id whose
+#: third letter is ``Q`` would read as a query and is left to the library
+_FAST_TALKER = {
+    name: _HANDLERS.get(cls, _ignored)
+    for name, cls in _TALKER.items()
+    if len(name) == 3
+    and name.isalnum()
+    and name.isupper()
+    and name[2] != 'Q'
+    and cls.__init__ is pynmea2.TalkerSentence.__init__
+    and cls.__new__ is object.__new__
+}
+_TALKER_ID = frozenset('ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789')
+_XOR = operator.xor
+
+
+def _frame_common(s):
+    """``(decoder, data, talker)`` of a stripped, ASCII ``$...*hh`` sentence in the exact
+    form that the library reads as its class (see the module notes), its checksum right;
+    None for anything else (the library decides). Raises :class:`Reject` ``checksum``
+    for a wrong one.
+
+    The library's pattern on such a line: the ``$``, a sentence type (``PSXN`` proprietary,
+    or a talker ``TTSSS,`` of word characters), data without ``*``, ``*`` and two hex
+    digits; the checksum is the XOR of everything between ``$`` and ``*``; a proprietary
+    sentence's data is what follows ``PSXN`` split at commas (``['', '23', ...]``), a
+    talker sentence's what follows ``TTSSS,``.
+    """
+    if s[-3:-2] != '*':
+        return None
+    cs = _HEX.get(s[-2:])
+    if cs is None:
+        return None
+    body = s[1:-3]
+    if '*' in body:
+        return None
+    if body[:5] == 'PSXN,':
+        data = body[4:].split(',')
+        handler = _FAST_SXN.get(data[1])
+        talker = ''
+    elif body[5:6] == ',' and body[0] != 'P':
+        handler = _FAST_TALKER.get(body[2:5])
+        talker = body[:2]
+        if talker[0] not in _TALKER_ID or talker[1] not in _TALKER_ID:
+            return None
+        data = body[6:].split(',')
+    else:
+        return None
+    if handler is None:
+        return None
+    # byte by byte (the bytes of an ASCII str are its characters): 8 bytes at a time
+    # through a memoryview of 64-bit words was slower on these 14-30 character sentences
+    if reduce(_XOR, body.encode(), 0) != cs:
+        raise Reject('checksum')
+    return handler, data, talker
+
+
 _EPOCH = datetime.datetime(1970, 1, 1, tzinfo=datetime.timezone.utc)
 _EPOCH_DATE = datetime.date(1970, 1, 1)
 _US = datetime.timedelta(microseconds=1)
 _LAST = ('', 0)  # the last 'YYYY-MM-DDTHH:MM:SS' read and its ns
+_LAST_STAMP = (None, 0)  # the last whole stamp of that form and its ns
 _FRAC_SCALE = [10 ** (9 - k) for k in range(10)]
 
 
@@ -477,20 +647,27 @@ def parse_iso_stamp_ns(text):
     ValueError
         If it is not an ISO 8601 date and time.
     """
-    global _LAST
+    global _LAST, _LAST_STAMP
+    last = _LAST_STAMP  # one tuple, replaced whole: safe across threads
+    if text == last[0]:
+        return last[1]  # a cycle's sentences often share their stamp
     # the loggers' form, YYYY-MM-DDTHH:MM:SS.f...Z, without datetime arithmetic, the
     # seconds cached (consecutive lines share them): a third of a line's cost otherwise
     if text[-1:] == 'Z' and text[19:20] == '.':
         frac = text[20:-1]
         if frac.isascii() and frac.isdigit() and len(frac) <= 9:
             head = text[:19]
-            last = _LAST  # one tuple, replaced whole: safe across threads
+            last = _LAST
             if head == last[0]:
-                return last[1] + int(frac) * _FRAC_SCALE[len(frac)]
+                ns = last[1] + int(frac) * _FRAC_SCALE[len(frac)]
+                _LAST_STAMP = (text, ns)
+                return ns
             sec = _seconds(head)
             if sec is not None:
                 _LAST = (head, sec)
-                return sec + int(frac) * _FRAC_SCALE[len(frac)]
+                ns = sec + int(frac) * _FRAC_SCALE[len(frac)]
+                _LAST_STAMP = (text, ns)
+                return ns
     extra_ns = 0
     dot = text.find('.')
     if dot > 0:
