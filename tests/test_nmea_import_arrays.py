@@ -39,6 +39,10 @@ GYR1 = NBP / 'NBP1406_gyr1-2014-08-01'
 def _reference_log(paths, stamp='receive', latency_s=0.0, **reader):
     """The import's first form: one list of 37 doubles per sample, as the node makes it."""
     log = nmea_log.ImportedLog([os.fspath(p) for p in paths], stamp=stamp, latency_s=latency_s)
+    # the motion sensor's record of the bag: read_logs' defaults, as the import writes it
+    log.settings = {'allow_missing_checksum': False, 'gyrocompass_talkers': ('HE',),
+                    'cycle_s': 0.5, 'device_max_age_s': 2.0}
+    log.settings.update({k: v for k, v in reader.items() if k in log.settings})
     device = stamp == 'device'
     latency_ns = int(round(latency_s * 1e9))
     rows = {t: ([], []) for t in nmea_log._TOPICS}
