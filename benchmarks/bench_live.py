@@ -380,6 +380,10 @@ def _run(live, rate_hz, duration_s, warmup_s, ns, tmp):
         result['suite_cpu_us_per_roll_sample'] = (
             1e6 * result['suite_cores'] / result['roll_samples_per_s']
         )
+        if live:  # live_view against the rest of the suite, in the same window
+            result['live_view_share'] = cores['live_view'] / (
+                result['suite_cores'] - cores['live_view']
+            )
         result['estimator_rejected_missed'] = {
             k: (int(d['rejected']), int(d.get('missed', 0)))
             for k, d in latest.items()
@@ -520,6 +524,10 @@ def _table(res):
         f'{100 * TARGET_EXTRA_CPU:.0f} %); live_view alone {_pct(s["live_view_cores"]).strip()} '
         f'of a core, the client {_pct(s["client_cores"]).strip()}'
     )
+    print(
+        'live_view against the rest of the suite in the same window: '
+        + ', '.join(f'{100 * x:.1f} %' for x in s['live_view_share'])
+    )
     for i, rb in enumerate(b):
         c = rb['client']
         print(
@@ -560,6 +568,7 @@ def _summary(res):
             (rb['suite_cores'] - ra['suite_cores']) / ra['suite_cores']
             for ra, rb in zip(res['runs_a'], res['runs_b'])
         ],
+        'live_view_share': [r['live_view_share'] for r in res['runs_b']],
         'client_cores': min(r['process_cores']['client'] for r in res['runs_b']),
         'p99_ms_best': min(p99),
         'p99_ms_worst': max(p99),
