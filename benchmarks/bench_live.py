@@ -18,6 +18,12 @@ After ``--warmup`` s of streaming (in B: with every channel subscribed), the CPU
 **Extra CPU** is ``(suite's CPU in B, live_view included) - (suite's CPU in A)`` over the
 suite's CPU in A, each per wall second of its window; the ratio of the best (least) of the
 repeats of each run. The client's CPU is reported apart (it is the viewer, not the suite).
+On a shared machine that ratio is noisy: the suite's CPU per roll sample moves up to 2x
+with whatever else runs (fewer wake-ups per message on a busy machine), so A and B of one
+repeat can differ by more than the live view costs. Each run therefore also reports the
+other work on the machine (busy time from ``/proc/stat`` less this script's processes),
+and run B ``live_view``'s CPU against the rest of the suite's in the same window
+(``live_view_share``, which that load moves little) and per message forwarded.
 
 **Latency**, from the client's records of the window, for every message whose payload starts
 with a ``std_msgs/Header`` (the roll samples, the instrument outputs; the estimator's
@@ -37,7 +43,11 @@ records and ``/diagnostics`` are stamped too but published at 1 Hz):
 
 All three are differences of the one machine's ``CLOCK_REALTIME``. Losses are counted
 from the stamps: a message of a stamped 1 kHz channel is on the generator's grid, so a step
-of ``m`` grid periods between consecutive stamps received is ``m - 1`` lost messages.
+of ``m`` grid periods between consecutive stamps received is ``m - 1`` lost messages. Where
+they were lost: ``live_view``'s ``forwarded`` in a ``/diagnostics`` status stamped after
+the window, less the messages that reached the client with a frame timestamp up to that
+stamp, were dropped after ``live_view`` (the SDK's client queue, which foxglove-sdk does not
+report); the rest never reached its callback (its ROS subscription's history).
 
 The machine is shared: the load average (``/proc/loadavg``) is recorded with every run.
 
@@ -406,6 +416,7 @@ def _run(live, rate_hz, duration_s, warmup_s, ns, tmp):
             c['arrived_of_those'] = int(upto.sum())
             c['dropped_after_live_view'] = c['forwarded_by_live_view'] - c['arrived_of_those']
             c['lost_whole_run'] = _analyse(rec, 0, stamp_t, rate_hz, key='ts')['lost']
+            result['live_view_us_per_message'] = 1e6 * cores['live_view'] / c['received_per_s']
             result['client']['server'] = next((m for m in client_lines if 'server' in m), None)
     finally:
         for p in procs.values():
@@ -527,6 +538,8 @@ def _table(res):
     print(
         'live_view against the rest of the suite in the same window: '
         + ', '.join(f'{100 * x:.1f} %' for x in s['live_view_share'])
+        + '; its CPU per message forwarded: '
+        + ', '.join(f'{x:.1f} us' for x in s['live_view_us_per_message'])
     )
     for i, rb in enumerate(b):
         c = rb['client']
@@ -569,6 +582,7 @@ def _summary(res):
             for ra, rb in zip(res['runs_a'], res['runs_b'])
         ],
         'live_view_share': [r['live_view_share'] for r in res['runs_b']],
+        'live_view_us_per_message': [r['live_view_us_per_message'] for r in res['runs_b']],
         'client_cores': min(r['process_cores']['client'] for r in res['runs_b']),
         'p99_ms_best': min(p99),
         'p99_ms_worst': max(p99),
