@@ -23,7 +23,9 @@ with whatever else runs (fewer wake-ups per message on a busy machine), so A and
 repeat can differ by more than the live view costs. Each run therefore also reports the
 other work on the machine (busy time from ``/proc/stat`` less this script's processes),
 and run B ``live_view``'s CPU against the rest of the suite's in the same window
-(``live_view_share``, which that load moves little) and per message forwarded.
+(``live_view_share``, which that load moves little) and per message forwarded. With
+``--paired``, A and B run at the same time instead (two suites in two namespaces, measured
+over one window): both then see the same load, their own included.
 
 **Latency**, from the client's records of the window, for every message whose payload starts
 with a ``std_msgs/Header`` (the roll samples, the instrument outputs; the estimator's
@@ -57,6 +59,7 @@ Examples
 
     python benchmarks/bench_live.py                    # 2 repeats of 30 s: about 4 minutes
     python benchmarks/bench_live.py --duration 60 --repeat 3 --json live.json
+    python benchmarks/bench_live.py --paired         # A and B side by side
 """
 
 import argparse
@@ -230,207 +233,257 @@ def _reader(stream, lines):
 
 
 # ------------------------------------------------------------------------------------------
-# one run: the suite, with (B) or without (A) live_view and its client
+# a run: the suite, with (B) or without (A) live_view and its client
 # ------------------------------------------------------------------------------------------
-def _run(live, rate_hz, duration_s, warmup_s, ns, tmp):
-    import numpy as np
+class _Run:
+    """The processes of one run, in namespace ``ns``; fed the ``/diagnostics`` statuses of
+    that namespace by :func:`_measure`'s listener."""
+
+    def __init__(self, live, rate_hz, ns, tmp):
+        self.live, self.rate_hz, self.ns = live, rate_hz, ns
+        self.logs = Path(tmp) / ns
+        self.logs.mkdir()
+        self.procs, self.suite_keys = {}, []
+        self.latest, self.live_stamp = {}, 0
+        self.client_lines, self.port = [], None
+        self.suite = _suite()
+        waiting = {}
+        for exe, sub_ns in self.suite:
+            if exe in INSTRUMENTS:
+                waiting[sub_ns] = waiting.get(sub_ns, 0) + 1
+        for exe, sub_ns in self.suite:
+            key = f'{sub_ns}/{exe}' if sub_ns else exe
+            self.suite_keys.append(key)
+            if exe == 'roll_generator':
+                self._start(
+                    key,
+                    ['-m', 'gyro_nodes.nodes.roll_generator', *self._ros(sub_ns)]
+                    + ['-p', f'rate_hz:={float(rate_hz)}']
+                    + ['-p', f'wait_subscribers:={waiting.get(sub_ns, 0)}'],
+                )
+            elif exe in INSTRUMENTS:
+                self._start(key, ['-m', 'gyro_nodes.nodes.instrument', exe, *self._ros(sub_ns)])
+            else:
+                self._start(key, ['-m', f'gyro_nodes.nodes.{exe}', *self._ros(sub_ns)])
+        if live:
+            self._start(
+                'live_view',
+                ['-m', 'gyro_nodes.nodes.live_view', '--ros-args', '-r', f'__ns:=/{ns}']
+                + ['-p', 'port:=0', '-p', f"allowed_topics:=['/{ns}/*', '/diagnostics']"]
+                + ['--log-level', 'warn'],
+            )
+        self.result = {'live_view': live, 'rate_hz': rate_hz, 'namespace': ns}
+
+    def _log(self, key):
+        return self.logs / f'{key.replace("/", "_")}.log'
+
+    def _start(self, key, args, **kw):
+        log = open(self._log(key), 'w')
+        kw.setdefault('stdout', log)
+        self.procs[key] = subprocess.Popen([sys.executable, *args], env=_env(), stderr=log, **kw)
+
+    def _ros(self, sub_ns):
+        full = f'/{self.ns}/{sub_ns}' if sub_ns else f'/{self.ns}'
+        return ['--ros-args', '-r', f'__ns:={full}', '--params-file', str(PARAMS)] + [
+            '--log-level',
+            'warn',
+        ]
+
+    def on_status(self, stamp_ns, status):
+        self.latest[status.name] = {kv.key: kv.value for kv in status.values}
+        if status.name == f'{self.ns}/live_view':
+            self.live_stamp = stamp_ns
+
+    def check_alive(self):
+        dead = [k for k, p in self.procs.items() if p.poll() is not None]
+        if dead:
+            tails = {k: self._log(k).read_text()[-2000:] for k in dead}
+            raise RuntimeError(f'exited early: {dead}: {tails}')
+
+    def channels(self):
+        """The estimator's channel statuses: {name: received samples}."""
+        return {
+            k: int(d['samples']) + int(d.get('settling', 0))
+            for k, d in self.latest.items()
+            if 'samples' in d and 'theory_std' in d
+        }
+
+    # -- the steps of _measure: each returns whether the run is ready for the next
+    def estimating(self):
+        c = self.channels()
+        return len(c) == 8 and min(c.values()) >= 1
+
+    def client_started(self):
+        if not self.live or 'client' in self.procs:
+            return True
+        d = self.latest.get(f'{self.ns}/live_view')
+        if not d:
+            return False
+        self.out = self.logs / 'client.npz'
+        url = f'ws://127.0.0.1:{int(d["port"])}'
+        self._start(
+            'client',
+            [__file__, '--role', 'client', '--url', url, '--out', str(self.out)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        threading.Thread(
+            target=_reader, args=(self.procs['client'].stdout, self.client_lines), daemon=True
+        ).start()
+        return True
+
+    def subscribed(self):
+        if not self.live:
+            return True
+        got = {m['subscribed'] for m in self.client_lines if 'subscribed' in m}
+        need = {f'/{self.ns}/{s}/roll/imu' for s in ('rivkin', 'roitenberg')}
+        need |= {f'/{self.ns}/{s}/{e}/output' for e, s in self.suite if e in INSTRUMENTS}
+        return need <= got
+
+    def keys(self):
+        return self.suite_keys + (['live_view', 'client'] if self.live else [])
+
+    def cpu(self):
+        return {k: _cpu_s(self.procs[k].pid) for k in self.keys()}
+
+    def window(self, cpu0, cpu1, c0, c1, wall, w0, w1, other_cores):
+        r = self.result
+        cores = {k: (cpu1[k] - cpu0[k]) / wall for k in self.keys()}
+        r['window_s'] = wall
+        r['process_cores'] = cores
+        r['suite_cores'] = sum(v for k, v in cores.items() if k != 'client')
+        r['other_cores'] = other_cores
+        rates = {k: (c1[k] - c0.get(k, 0)) / wall for k in c1}
+        r['estimator_samples_per_s'] = rates
+        # each estimator channel gets one sample per roll sample of its ship: both ships
+        r['roll_samples_per_s'] = 2 * sum(rates.values()) / len(rates)
+        r['sustained'] = min(rates.values()) > 0.98 * self.rate_hz
+        r['suite_cpu_us_per_roll_sample'] = 1e6 * r['suite_cores'] / r['roll_samples_per_s']
+        r['estimator_rejected_missed'] = {
+            k: (int(d['rejected']), int(d.get('missed', 0)))
+            for k, d in self.latest.items()
+            if 'samples' in d and 'theory_std' in d
+        }
+        if self.live:  # live_view against the rest of the suite, in the same window
+            r['live_view_share'] = cores['live_view'] / (r['suite_cores'] - cores['live_view'])
+        self.w0, self.w1 = w0, w1
+
+    def status_after_window(self):
+        return not self.live or self.live_stamp >= self.w1
+
+    def finish(self):
+        """Stop the client and read its records (after :meth:`status_after_window` and a
+        second for what live_view had forwarded to arrive)."""
+        import numpy as np
+
+        if not self.live:
+            return
+        r = self.result
+        stamp_t, status = self.live_stamp, dict(self.latest[f'{self.ns}/live_view'])
+        r['live_view_status'] = status
+        client = self.procs['client']
+        client.stdin.write('stop\n')
+        client.stdin.flush()
+        client.wait(60)
+        rec = dict(np.load(self.out))
+        r['client'] = c = _analyse(rec, self.w0, self.w1, self.rate_hz)
+        c['server'] = next((m for m in self.client_lines if 'server' in m), None)
+        # what live_view had forwarded by its status's stamp, against what of it arrived
+        c['forwarded_by_live_view'] = int(status['forwarded'])
+        c['arrived_of_those'] = int((rec['ts'] <= stamp_t).sum())
+        c['dropped_after_live_view'] = c['forwarded_by_live_view'] - c['arrived_of_those']
+        c['lost_whole_run'] = _analyse(rec, 0, stamp_t, self.rate_hz, key='ts')['lost']
+        r['live_view_us_per_message'] = 1e6 * r['process_cores']['live_view'] / c['received_per_s']
+
+    def stop(self):
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in self.procs.values():
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def _measure(specs, rate_hz, duration_s, warmup_s, tmp):
+    """Start the runs ``specs`` (``[(live, namespace)]``) at once, measure them over the
+    same window, stop them; returns their results."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
 
-    logs = Path(tmp) / ns
-    logs.mkdir()
-    procs, suite_keys = {}, []
-
-    def start(key, args, **kw):
-        log = open(logs / f'{key.replace("/", "_")}.log', 'w')
-        kw.setdefault('stdout', log)
-        procs[key] = subprocess.Popen([sys.executable, *args], env=_env(), stderr=log, **kw)
-
-    def ros(sub_ns):
-        full = f'/{ns}/{sub_ns}' if sub_ns else f'/{ns}'
-        return ['--ros-args', '-r', f'__ns:={full}', '--params-file', str(PARAMS)] + [
-            '--log-level',
-            'warn',
-        ]
-
-    suite = _suite()
-    waiting = {}
-    for exe, sub_ns in suite:
-        if exe in INSTRUMENTS:
-            waiting[sub_ns] = waiting.get(sub_ns, 0) + 1
-    for exe, sub_ns in suite:
-        key = f'{sub_ns}/{exe}' if sub_ns else exe
-        suite_keys.append(key)
-        if exe == 'roll_generator':
-            start(
-                key,
-                ['-m', 'gyro_nodes.nodes.roll_generator', *ros(sub_ns)]
-                + ['-p', f'rate_hz:={float(rate_hz)}']
-                + ['-p', f'wait_subscribers:={waiting.get(sub_ns, 0)}'],
-            )
-        elif exe in INSTRUMENTS:
-            start(key, ['-m', 'gyro_nodes.nodes.instrument', exe, *ros(sub_ns)])
-        else:
-            start(key, ['-m', f'gyro_nodes.nodes.{exe}', *ros(sub_ns)])
-    if live:
-        start(
-            'live_view',
-            ['-m', 'gyro_nodes.nodes.live_view', '--ros-args', '-r', f'__ns:=/{ns}']
-            + ['-p', 'port:=0', '-p', f"allowed_topics:=['/{ns}/*', '/diagnostics']"]
-            + ['--log-level', 'warn'],
-        )
+    runs = []
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     ex = EventsExecutor(context=ctx)
     node = Node('bench_live_listener', context=ctx)
     ex.add_node(node)
-    latest, live_stamp = {}, [0]
 
     def on_diag(msg):
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
         for s in msg.status:
-            if s.hardware_id.startswith(f'/{ns}/'):
-                latest[s.name] = {kv.key: kv.value for kv in s.values}
-                if s.name == f'{ns}/live_view':
-                    live_stamp[0] = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            for run in runs:
+                if s.hardware_id.startswith(f'/{run.ns}/'):
+                    run.on_status(stamp, s)
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
 
-    def spin_while(cond, limit_s):
+    def spin_until(step, limit_s):
         end = time.monotonic() + limit_s
-        while cond() and time.monotonic() < end:
+        while not all(step(run) for run in runs):
+            if time.monotonic() > end:
+                raise RuntimeError(f'{step.__name__}: not after {limit_s} s')
             ex.spin_once(timeout_sec=0.05)
-            dead = [k for k, p in procs.items() if p.poll() is not None]
-            if dead:
-                tails = {
-                    k: (logs / f'{k.replace("/", "_")}.log').read_text()[-2000:] for k in dead
-                }
-                raise RuntimeError(f'exited early: {dead}: {tails}')
+            for run in runs:
+                run.check_alive()
 
-    def channels():
-        """The estimator's channel statuses: {name: received samples}."""
-        return {
-            k: int(d['samples']) + int(d.get('settling', 0))
-            for k, d in latest.items()
-            if 'samples' in d and 'theory_std' in d
-        }
-
-    client_lines = []
-    result = {'live_view': live, 'rate_hz': rate_hz, 'namespace': ns}
     try:
-        spin_while(lambda: len(channels()) < 8 or min(channels().values()) < 1, 120.0)
-        if live:
-            port = None
-
-            def no_port():
-                nonlocal port
-                d = latest.get(f'{ns}/live_view')
-                port = d and int(d['port'])
-                return not port
-
-            spin_while(no_port, 30.0)
-            out = logs / 'client.npz'
-            start(
-                'client',
-                [
-                    __file__,
-                    '--role',
-                    'client',
-                    '--url',
-                    f'ws://127.0.0.1:{port}',
-                    '--out',
-                    str(out),
-                ],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                text=True,
-            )
-            threading.Thread(
-                target=_reader, args=(procs['client'].stdout, client_lines), daemon=True
-            ).start()
-
-            def subscribed():
-                return {m['subscribed'] for m in client_lines if 'subscribed' in m}
-
-            need = {f'/{ns}/{s}/roll/imu' for s in ('rivkin', 'roitenberg')}
-            need |= {f'/{ns}/{s}/{e}/output' for e, s in suite if e in INSTRUMENTS}
-            spin_while(lambda: not need <= subscribed(), 60.0)
-        c_start = channels()
-        spin_while(
-            lambda: min(channels().values()) - min(c_start.values()) < rate_hz * warmup_s, 120.0
+        for live, ns in specs:
+            runs.append(_Run(live, rate_hz, ns, tmp))
+        spin_until(_Run.estimating, 120.0)
+        spin_until(_Run.client_started, 30.0)
+        spin_until(_Run.subscribed, 60.0)
+        start = [run.channels() for run in runs]
+        spin_until(
+            lambda run: (
+                min(run.channels().values()) - min(start[runs.index(run)].values())
+                >= rate_hz * warmup_s
+            ),
+            120.0,
         )
-        result['load_before'] = _loadavg()
-        keys = suite_keys + (['live_view', 'client'] if live else [])
-        cpu0 = {k: _cpu_s(procs[k].pid) for k in keys}
+        load = _loadavg()
+        cpu0 = [run.cpu() for run in runs]
         me0, busy0 = _cpu_s(os.getpid()), _busy_s()
-        c0, t0, w0 = channels(), time.monotonic(), time.time_ns()
-        spin_while(lambda: time.monotonic() - t0 < duration_s, duration_s + 1)
-        cpu1 = {k: _cpu_s(procs[k].pid) for k in keys}
+        c0, t0, w0 = [run.channels() for run in runs], time.monotonic(), time.time_ns()
+        spin_until(lambda run: time.monotonic() - t0 >= duration_s, duration_s + 1)
+        cpu1 = [run.cpu() for run in runs]
         me1, busy1 = _cpu_s(os.getpid()), _busy_s()
-        c1, t1, w1 = channels(), time.monotonic(), time.time_ns()
-        result['load_after'] = _loadavg()
+        c1, t1, w1 = [run.channels() for run in runs], time.monotonic(), time.time_ns()
         wall = t1 - t0
-        cores = {k: (cpu1[k] - cpu0[k]) / wall for k in keys}
-        result['window_s'] = wall
-        result['process_cores'] = cores
-        result['suite_cores'] = sum(cores[k] for k in suite_keys + (['live_view'] if live else []))
-        result['bench_cores'] = (me1 - me0) / wall
-        result['machine_busy_cores'] = (busy1 - busy0) / wall
+        mine = sum(sum(b.values()) - sum(a.values()) for a, b in zip(cpu0, cpu1))
         # what else ran on the machine meanwhile (the other agents' work)
-        result['other_cores'] = max(
-            0.0, result['machine_busy_cores'] - sum(cores.values()) - result['bench_cores']
-        )
-        rates = {k: (c1[k] - c0.get(k, 0)) / wall for k in c1}
-        result['estimator_samples_per_s'] = rates
-        # each estimator channel gets one sample per roll sample of its ship: both ships
-        result['roll_samples_per_s'] = 2 * sum(rates.values()) / len(rates)
-        result['sustained'] = min(rates.values()) > 0.98 * rate_hz
-        result['suite_cpu_us_per_roll_sample'] = (
-            1e6 * result['suite_cores'] / result['roll_samples_per_s']
-        )
-        if live:  # live_view against the rest of the suite, in the same window
-            result['live_view_share'] = cores['live_view'] / (
-                result['suite_cores'] - cores['live_view']
-            )
-        result['estimator_rejected_missed'] = {
-            k: (int(d['rejected']), int(d.get('missed', 0)))
-            for k, d in latest.items()
-            if 'samples' in d and 'theory_std' in d
-        }
-        if live:
-            # a status of live_view stamped after the window, then time for what it had
-            # forwarded to reach the client: the SDK's drops are the difference
-            spin_while(lambda: live_stamp[0] < w1, 5.0)
-            stamp_t, status = live_stamp[0], dict(latest[f'{ns}/live_view'])
-            spin_while(lambda: True, 1.0)
-            result['live_view_status'] = status
-            procs['client'].stdin.write('stop\n')
-            procs['client'].stdin.flush()
-            procs['client'].wait(60)
-            rec = dict(np.load(out))
-            result['client'] = c = _analyse(rec, w0, w1, rate_hz)
-            upto = rec['ts'] <= stamp_t
-            c['forwarded_by_live_view'] = int(status['forwarded'])
-            c['arrived_of_those'] = int(upto.sum())
-            c['dropped_after_live_view'] = c['forwarded_by_live_view'] - c['arrived_of_those']
-            c['lost_whole_run'] = _analyse(rec, 0, stamp_t, rate_hz, key='ts')['lost']
-            result['live_view_us_per_message'] = 1e6 * cores['live_view'] / c['received_per_s']
-            result['client']['server'] = next((m for m in client_lines if 'server' in m), None)
+        other = max(0.0, (busy1 - busy0 - mine - (me1 - me0)) / wall)
+        for i, run in enumerate(runs):
+            run.result['load_before'] = load
+            run.result['bench_cores'] = (me1 - me0) / wall
+            run.window(cpu0[i], cpu1[i], c0[i], c1[i], wall, w0, w1, other)
+        spin_until(_Run.status_after_window, 5.0)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        for run in runs:
+            run.finish()
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        for run in runs:
+            run.stop()
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    return result
+    return [run.result for run in runs]
 
 
 def _analyse(rec, w0, w1, rate_hz, key='arrival'):
@@ -602,6 +655,11 @@ def main(argv=None):
     p.add_argument('--duration', type=float, default=30.0, help='seconds of each measured window')
     p.add_argument('--warmup', type=float, default=3.0, help='seconds of streaming before it')
     p.add_argument('--repeat', type=int, default=2, help='pairs of runs A, B (best is kept)')
+    p.add_argument(
+        '--paired',
+        action='store_true',
+        help='run A and B at the same time (two suites: the same load on both)',
+    )
     p.add_argument('--json', help='write the results to this file')
     p.add_argument('--role', choices=['client'], help=argparse.SUPPRESS)
     p.add_argument('--url', help=argparse.SUPPRESS)
@@ -614,14 +672,20 @@ def main(argv=None):
         'python': sys.version.split()[0],
         'rate_hz': args.rate,
         'duration_s': args.duration,
+        'paired': args.paired,
         'runs_a': [],
         'runs_b': [],
     }
     with tempfile.TemporaryDirectory(prefix='bench-live-') as tmp:
         for i in range(args.repeat):
-            for live, key in ((False, 'runs_a'), (True, 'runs_b')):
-                ns = f'bench_live_{os.getpid()}_{i}{"b" if live else "a"}'
-                r = _run(live, args.rate, args.duration, args.warmup, ns, tmp)
+            specs = [(live, f'bench_live_{os.getpid()}_{i}{"ab"[live]}') for live in (0, 1)]
+            if args.paired:
+                pair = _measure(specs, args.rate, args.duration, args.warmup, tmp)
+            else:
+                pair = [
+                    _measure([s], args.rate, args.duration, args.warmup, tmp)[0] for s in specs
+                ]
+            for r, key in zip(pair, ('runs_a', 'runs_b')):
                 res[key].append(r)
                 print(
                     f'run {key[-1].upper()}{i + 1}: suite {r["suite_cores"]:.3f} cores, other '
