@@ -66,6 +66,7 @@ import argparse
 import asyncio
 import importlib.util
 import json
+import math
 import os
 import re
 import signal
@@ -359,7 +360,9 @@ class _Run:
         # each estimator channel gets one sample per roll sample of its ship: both ships
         r['roll_samples_per_s'] = 2 * sum(rates.values()) / len(rates)
         r['sustained'] = min(rates.values()) > 0.98 * self.rate_hz
-        r['suite_cpu_us_per_roll_sample'] = 1e6 * r['suite_cores'] / r['roll_samples_per_s']
+        r['suite_cpu_us_per_roll_sample'] = (  # None: no estimator status in the window
+            1e6 * r['suite_cores'] / r['roll_samples_per_s'] if r['roll_samples_per_s'] else None
+        )
         r['estimator_rejected_missed'] = {
             k: (int(d['rejected']), int(d.get('missed', 0)))
             for k, d in self.latest.items()
@@ -562,6 +565,10 @@ def _pct(x):
     return '' if x is None else f'{100 * x:6.1f}%'
 
 
+def _num(x):
+    return '-' if x is None else f'{x:7.0f}'
+
+
 def _table(res):
     a, b = res['runs_a'], res['runs_b']
     runs = [r for pair in zip(a, b) for r in pair]
@@ -575,7 +582,7 @@ def _table(res):
         ('this script', lambda r: _pct(r['bench_cores'])),
         ('other work on the machine', lambda r: _pct(r['other_cores'])),
         ('roll samples per s', lambda r: f'{r["roll_samples_per_s"]:7.0f}'),
-        ('suite CPU us per roll sample', lambda r: f'{r["suite_cpu_us_per_roll_sample"]:7.0f}'),
+        ('suite CPU us per roll sample', lambda r: _num(r['suite_cpu_us_per_roll_sample'])),
         ('sustained', lambda r: f'{"yes" if r["sustained"] else "no":>7s}'),
         ('load average (1 min) before', lambda r: f'{r["load_before"][0]:7.2f}'),
     )
@@ -584,7 +591,7 @@ def _table(res):
     s = res['summary']
     print(
         f'\nextra CPU (best B - best A) / best A: {100 * s["extra_cpu"]:.1f} % per wall second, '
-        f'{100 * s["extra_cpu_per_sample"]:.1f} % per roll sample (target < '
+        f'{_pct(s["extra_cpu_per_sample"]).strip() or "-"} per roll sample (target < '
         f'{100 * TARGET_EXTRA_CPU:.0f} %); live_view alone {_pct(s["live_view_cores"]).strip()} '
         f'of a core, the client {_pct(s["client_cores"]).strip()}'
     )
@@ -619,9 +626,13 @@ def _table(res):
 def _summary(res):
     a = min(res['runs_a'], key=lambda r: r['suite_cores'])
     b = min(res['runs_b'], key=lambda r: r['suite_cores'])
-    a_us = min(r['suite_cpu_us_per_roll_sample'] for r in res['runs_a'])
-    b_us = min(r['suite_cpu_us_per_roll_sample'] for r in res['runs_b'])
-    p99 = [r['client']['roll_imu']['stamp_to_client']['p99_ms'] for r in res['runs_b']]
+    a_us = min((r['suite_cpu_us_per_roll_sample'] or math.inf) for r in res['runs_a'])
+    b_us = min((r['suite_cpu_us_per_roll_sample'] or math.inf) for r in res['runs_b'])
+    p99 = [
+        r['client']['roll_imu']['stamp_to_client']['p99_ms'] if 'roll_imu' in r['client'] else None
+        for r in res['runs_b']
+    ]
+    p99_known = [x for x in p99 if x is not None] or [math.nan]
     s = {
         'suite_cores_a': a['suite_cores'],
         'suite_cores_b': b['suite_cores'],
@@ -629,7 +640,7 @@ def _summary(res):
         'extra_cpu': (b['suite_cores'] - a['suite_cores']) / a['suite_cores'],
         'suite_cpu_us_per_roll_sample_a': a_us,
         'suite_cpu_us_per_roll_sample_b': b_us,
-        'extra_cpu_per_sample': (b_us - a_us) / a_us,
+        'extra_cpu_per_sample': (b_us - a_us) / a_us if math.isfinite(a_us + b_us) else None,
         'extra_cpu_per_repeat': [
             (rb['suite_cores'] - ra['suite_cores']) / ra['suite_cores']
             for ra, rb in zip(res['runs_a'], res['runs_b'])
@@ -637,8 +648,9 @@ def _summary(res):
         'live_view_share': [r['live_view_share'] for r in res['runs_b']],
         'live_view_us_per_message': [r['live_view_us_per_message'] for r in res['runs_b']],
         'client_cores': min(r['process_cores']['client'] for r in res['runs_b']),
-        'p99_ms_best': min(p99),
-        'p99_ms_worst': max(p99),
+        'p99_ms_per_repeat': p99,
+        'p99_ms_best': min(p99_known),
+        'p99_ms_worst': max(p99_known),
         'lost': sum(r['client']['lost'] for r in res['runs_b']),
         'expected': sum(r['client']['expected'] for r in res['runs_b']),
         'all_sustained': all(r['sustained'] for r in res['runs_a'] + res['runs_b']),
