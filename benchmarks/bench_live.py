@@ -16,14 +16,16 @@ in turn:
 After ``--warmup`` s of streaming (in B: with every channel subscribed), the CPU time
 (utime + stime from ``/proc``) of every process is taken over a window of ``--duration`` s.
 **Extra CPU** is ``(suite's CPU in B, live_view included) - (suite's CPU in A)`` over the
-suite's CPU in A, each per wall second of its window; the ratio of the best (least) of the
-repeats of each run. The client's CPU is reported apart (it is the viewer, not the suite).
-On a shared machine that ratio is noisy: the suite's CPU per roll sample moves up to 2x
-with whatever else runs (fewer wake-ups per message on a busy machine), so A and B of one
-repeat can differ by more than the live view costs. Each run therefore also reports the
-other work on the machine (busy time from ``/proc/stat`` less this script's processes),
-and run B ``live_view``'s CPU against the rest of the suite's in the same window
-(``live_view_share``, which that load moves little) and per message forwarded. With
+suite's CPU in A, each per wall second of its window, for every repeat; the summary gives
+the quietest repeat's. The client's CPU is reported apart (it is the viewer, not the
+suite). On a shared machine that ratio is noisy: the suite's CPU per roll sample moves up
+to 2x with whatever else runs (more messages per wake-up on a busy machine: *less* CPU),
+so A and B of one repeat can differ by more than the live view costs, and the least CPU
+of the repeats is the most disturbed one, not the best. Each run therefore also reports the
+other work on the machine (busy time from ``/proc/stat`` less this script's processes:
+the quietest repeat is the one whose A and B had the least), and run B ``live_view``'s CPU
+against the rest of the suite's in the same window (``live_view_share``, which that load
+moves little) and per message forwarded. With
 ``--paired``, A and B run at the same time instead (two suites in two namespaces, measured
 over one window): both then see the same load, their own included.
 
@@ -590,16 +592,18 @@ def _table(res):
         print(f'{label:30s} ' + ' '.join(f'{cell(r):>7s}' for r in runs))
     s = res['summary']
     print(
-        f'\nextra CPU (best B - best A) / best A: {100 * s["extra_cpu"]:.1f} % per wall second, '
-        f'{_pct(s["extra_cpu_per_sample"]).strip() or "-"} per roll sample (target < '
-        f'{100 * TARGET_EXTRA_CPU:.0f} %); live_view alone {_pct(s["live_view_cores"]).strip()} '
-        f'of a core, the client {_pct(s["client_cores"]).strip()}'
+        '\nextra CPU, (B - A) / A, per repeat: '
+        + ', '.join(f'{100 * x:.1f} %' for x in s['extra_cpu_per_repeat'])
+        + f' (target < {100 * TARGET_EXTRA_CPU:.0f} %); the quietest repeat '
+        f'({s["quietest_repeat"]}, other work {s["other_cores"]:.2f} cores): '
+        f'{100 * s["extra_cpu"]:.1f} % per wall second, '
+        f'{_pct(s["extra_cpu_per_sample"]).strip() or "-"} per roll sample'
     )
     print(
         'live_view against the rest of the suite in the same window: '
-        + ', '.join(f'{100 * x:.1f} %' for x in s['live_view_share'])
+        + ', '.join(f'{100 * x:.1f} %' for x in s['live_view_share_per_repeat'])
         + '; its CPU per message forwarded: '
-        + ', '.join(f'{x:.1f} us' for x in s['live_view_us_per_message'])
+        + ', '.join(f'{x:.1f} us' for x in s['live_view_us_per_message_per_repeat'])
     )
     for i, rb in enumerate(b):
         c = rb['client']
@@ -621,43 +625,62 @@ def _table(res):
         f'p99 stamp -> client of the roll samples: best {s["p99_ms_best"]:.2f} ms, worst '
         f'{s["p99_ms_worst"]:.2f} ms (target < {TARGET_P99_MS:g} ms)'
     )
+    print(
+        f'quietest repeat: extra CPU {"met" if s["meets_cpu_target"] else "NOT met"}, '
+        f'p99 {"met" if s["meets_latency_target"] else "NOT met"}'
+        + ('' if s['sustained'] else ' (the suite did not keep up in that repeat)')
+    )
 
 
 def _summary(res):
-    a = min(res['runs_a'], key=lambda r: r['suite_cores'])
-    b = min(res['runs_b'], key=lambda r: r['suite_cores'])
-    a_us = min((r['suite_cpu_us_per_roll_sample'] or math.inf) for r in res['runs_a'])
-    b_us = min((r['suite_cpu_us_per_roll_sample'] or math.inf) for r in res['runs_b'])
+    """The figures of the quietest repeat (least other work in its A and B windows), and
+    every repeat's. Not the least CPU: on a busy machine the suite takes *less* CPU per
+    message (more messages per wake-up), so the least CPU is the most disturbed run."""
+    pairs = list(zip(res['runs_a'], res['runs_b']))
+    extra = [(b['suite_cores'] - a['suite_cores']) / a['suite_cores'] for a, b in pairs]
+    per_sample = [
+        (b['suite_cpu_us_per_roll_sample'] - a['suite_cpu_us_per_roll_sample'])
+        / a['suite_cpu_us_per_roll_sample']
+        if a['suite_cpu_us_per_roll_sample'] and b['suite_cpu_us_per_roll_sample']
+        else None
+        for a, b in pairs
+    ]
     p99 = [
         r['client']['roll_imu']['stamp_to_client']['p99_ms'] if 'roll_imu' in r['client'] else None
         for r in res['runs_b']
     ]
     p99_known = [x for x in p99 if x is not None] or [math.nan]
+    other = [max(a['other_cores'], b['other_cores']) for a, b in pairs]
+    q = other.index(min(other))
+    a, b = pairs[q]
     s = {
+        'quietest_repeat': q + 1,
+        'other_cores': other[q],
         'suite_cores_a': a['suite_cores'],
         'suite_cores_b': b['suite_cores'],
         'live_view_cores': b['process_cores']['live_view'],
-        'extra_cpu': (b['suite_cores'] - a['suite_cores']) / a['suite_cores'],
-        'suite_cpu_us_per_roll_sample_a': a_us,
-        'suite_cpu_us_per_roll_sample_b': b_us,
-        'extra_cpu_per_sample': (b_us - a_us) / a_us if math.isfinite(a_us + b_us) else None,
-        'extra_cpu_per_repeat': [
-            (rb['suite_cores'] - ra['suite_cores']) / ra['suite_cores']
-            for ra, rb in zip(res['runs_a'], res['runs_b'])
+        'client_cores': b['process_cores']['client'],
+        'extra_cpu': extra[q],
+        'extra_cpu_per_sample': per_sample[q],
+        'live_view_share': b['live_view_share'],
+        'p99_ms': p99[q],
+        'sustained': a['sustained'] and b['sustained'],
+        'other_cores_per_repeat': other,
+        'extra_cpu_per_repeat': extra,
+        'extra_cpu_per_sample_per_repeat': per_sample,
+        'live_view_share_per_repeat': [r['live_view_share'] for r in res['runs_b']],
+        'live_view_us_per_message_per_repeat': [
+            r['live_view_us_per_message'] for r in res['runs_b']
         ],
-        'live_view_share': [r['live_view_share'] for r in res['runs_b']],
-        'live_view_us_per_message': [r['live_view_us_per_message'] for r in res['runs_b']],
-        'client_cores': min(r['process_cores']['client'] for r in res['runs_b']),
         'p99_ms_per_repeat': p99,
         'p99_ms_best': min(p99_known),
         'p99_ms_worst': max(p99_known),
         'lost': sum(r['client']['lost'] for r in res['runs_b']),
         'expected': sum(r['client']['expected'] for r in res['runs_b']),
         'all_sustained': all(r['sustained'] for r in res['runs_a'] + res['runs_b']),
-        'other_cores_max': max(r['other_cores'] for r in res['runs_a'] + res['runs_b']),
     }
     s['meets_cpu_target'] = s['extra_cpu'] < TARGET_EXTRA_CPU
-    s['meets_latency_target'] = s['p99_ms_worst'] < TARGET_P99_MS
+    s['meets_latency_target'] = s['p99_ms'] is not None and s['p99_ms'] < TARGET_P99_MS
     return s
 
 
