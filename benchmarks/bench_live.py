@@ -25,9 +25,9 @@ of the repeats is the most disturbed one, not the best. Each run therefore also 
 other work on the machine (busy time from ``/proc/stat`` less this script's processes:
 the quietest repeat is the one whose A and B had the least), and run B ``live_view``'s CPU
 against the rest of the suite's in the same window (``live_view_share``, which that load
-moves little) and per message forwarded. With
-``--paired``, A and B run at the same time instead (two suites in two namespaces, measured
-over one window): both then see the same load, their own included.
+moves little) and per message forwarded. With ``--paired``, A and B run at the same time
+instead (two suites in two namespaces, measured over one window): both then see the same
+load, their own included.
 
 **Latency**, from the client's records of the window, for every message whose payload starts
 with a ``std_msgs/Header`` (the roll samples, the instrument outputs; the estimator's
@@ -46,12 +46,13 @@ records and ``/diagnostics`` are stamped too but published at 1 Hz):
   the SDK, the WebSocket, the client's decoding.
 
 All three are differences of the one machine's ``CLOCK_REALTIME``. Losses are counted
-from the stamps: a message of a stamped 1 kHz channel is on the generator's grid, so a step
-of ``m`` grid periods between consecutive stamps received is ``m - 1`` lost messages. Where
-they were lost: ``live_view``'s ``forwarded`` in a ``/diagnostics`` status stamped after
-the window, less the messages that reached the client with a frame timestamp up to that
-stamp, were dropped after ``live_view`` (the SDK's client queue, which foxglove-sdk does not
-report); the rest never reached its callback (its ROS subscription's history).
+from the stamps: a message of a stamped channel at the roll rate is on the generator's
+grid, so a step of ``m`` grid periods between consecutive stamps received is ``m - 1``
+lost messages. Where they were lost: ``live_view``'s ``forwarded`` in a ``/diagnostics``
+status stamped after the window, less the messages that reached the client with a frame
+timestamp up to that stamp, were dropped after ``live_view`` (the SDK's client queue, which
+foxglove-sdk does not report); the rest never reached its callback (its ROS subscription's
+history).
 
 The machine is shared: the load average (``/proc/loadavg``) is recorded with every run.
 
@@ -61,7 +62,7 @@ Examples
 
     python benchmarks/bench_live.py                    # 2 repeats of 30 s: about 4 minutes
     python benchmarks/bench_live.py --duration 60 --repeat 3 --json live.json
-    python benchmarks/bench_live.py --paired         # A and B side by side
+    python benchmarks/bench_live.py --paired           # A and B side by side
 """
 
 import argparse
