@@ -51,8 +51,11 @@ grid, so a step of ``m`` grid periods between consecutive stamps received is ``m
 lost messages. Where they were lost: ``live_view``'s ``forwarded`` in a ``/diagnostics``
 status stamped after the window, less the messages that reached the client with a frame
 timestamp up to that stamp, were dropped after ``live_view`` (the SDK's client queue, which
-foxglove-sdk does not report); the rest never reached its callback (its ROS subscription's
-history).
+foxglove-sdk does not report); the rest never reached it (its ROS subscription's history).
+The frame timestamp is the message's reception and ``live_view`` forwards what has waited up
+to one drain period (``drain_hz``), so the messages received in the last period before the
+status may be forwarded after it: the count after ``live_view`` is known to that many
+(printed as ``+-``).
 
 The machine is shared: the load average (``/proc/loadavg``) is recorded with every run.
 
@@ -399,6 +402,13 @@ class _Run:
         c['forwarded_by_live_view'] = int(status['forwarded'])
         c['arrived_of_those'] = int((rec['ts'] <= stamp_t).sum())
         c['dropped_after_live_view'] = c['forwarded_by_live_view'] - c['arrived_of_those']
+        # received in the last drain period before the status: forwarded before or after it
+        from gyro_nodes.nodes.live_view import SPECS  # its default: the benchmark keeps it
+
+        drain_ns = int(1e9 / next(p.default for p in SPECS if p.name == 'drain_hz'))
+        c['dropped_after_live_view_uncertainty'] = int(
+            ((rec['ts'] > stamp_t - drain_ns) & (rec['ts'] <= stamp_t)).sum()
+        )
         c['lost_whole_run'] = _analyse(rec, 0, stamp_t, self.rate_hz, key='ts')['lost']
         r['live_view_us_per_message'] = 1e6 * r['process_cores']['live_view'] / c['received_per_s']
 
@@ -612,7 +622,8 @@ def _table(res):
             f'B{i + 1}: {c["received"]} messages ({c["received_per_s"]:.0f}/s) on '
             f'{c["channels"]} channels; of the 1 kHz ones {c["lost"]} lost of '
             f'{c["expected"]}, {c["out_of_order"]} out of order; whole run: {c["lost_whole_run"]} '
-            f'lost, {c["dropped_after_live_view"]} of them after live_view'
+            f'lost, {c["dropped_after_live_view"]} +- '
+            f'{c["dropped_after_live_view_uncertainty"]} of them after live_view'
         )
         for g in ('roll_imu', 'instrument_output'):
             if g not in c:

@@ -18,11 +18,20 @@ own Rust server; no system ROS and no ``foxglove_bridge`` are needed.
   through a flag polled at 20 Hz): a topic nobody looks at costs nothing. The subscription is
   ``raw=True`` and the CDR bytes go to the client unchanged: no decode, no re-encode.
   Its QoS follows the topic's publishers (reliable and transient local only where they all
-  are, so that latched records such as ``roll/params`` reach a late client).
+  are, so that latched records such as ``roll/params`` reach a late client), with the
+  suite's data depth (1000).
+- **Forwarding is drained, not called back.** The subscriptions belong to a second node of
+  the process, ``<name>_tap``, that no executor spins; a steady timer at ``drain_hz``
+  (100 Hz) takes every message waiting in each of them and hands it to the SDK. Measured
+  with 7 topics at 1 kHz: 11 us of CPU a message taken so, against 19 us for the
+  EventsExecutor's callback per message (the executor's dispatch is most of what a
+  forwarded message costs; the SDK's ``Channel.log`` is about 10 us more either way). The
+  price is up to ``1 / drain_hz`` of latency (10 ms), inside the issue's 50 ms.
 - A message's timestamp (the ``log_time`` of the SDK, the ``timestamp`` of the protocol's
-  message frame) is its log time as a recorder would write it: the node's clock at
-  reception, which with ``use_sim_time`` is the ``/clock`` time (a ``bag_player`` replay
-  then looks live).
+  message frame) is its log time as a recorder would write it: its reception time (the
+  middleware's ``received_timestamp``, the system clock, as rosbag2 records it), or with
+  ``use_sim_time`` the node's clock when it is drained, the ``/clock`` time (a
+  ``bag_player`` replay then looks live).
 - Per client, the SDK keeps a bounded queue of ``client_queue`` outgoing messages
   (``message_backlog_size``): when it is full the oldest data message is dropped, so a
   slow client never stalls the suite. foxglove-sdk 0.30.3 does not count these drops (no
@@ -50,7 +59,7 @@ Parameters: ``address`` (``127.0.0.1``: loopback only; reach it from a laptop th
 SSH tunnel, see docs/live.md), ``port`` (8765; 0 takes a free port, which the diagnostics
 and :attr:`LiveViewNode.port` report; a port in use is refused at start-up),
 ``allowed_topics``, ``allow_client_publish``, ``discover_s``, ``client_queue``,
-``publish_hz``, ``time_hz``.
+``publish_hz``, ``drain_hz``, ``time_hz``.
 
 Publishes ``/diagnostics``: one status named after the node (``live_view``), keys
 ``address``, ``port``, ``channels``, ``subscribed_channels``,
@@ -70,6 +79,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -118,6 +128,14 @@ SPECS = [
     ),
     float_spec(
         'publish_hz', 1.0, 'rate of /diagnostics (Hz)', 0.0, 1000.0, low_open=True, read_only=True
+    ),
+    float_spec(
+        'drain_hz',
+        100.0,
+        'rate at which waiting messages are taken and forwarded (Hz, wall clock)',
+        1.0,
+        10000.0,
+        read_only=True,
     ),
     float_spec(
         'time_hz',
@@ -194,6 +212,10 @@ def outbox_reports():
     return _OUTBOX.snapshot()
 
 
+def _never_called(data):
+    """The tap's subscription callback: no executor spins the tap, :meth:`drain` takes."""
+
+
 class PortInUseError(ParameterError):
     """The port the server should listen on is taken."""
 
@@ -223,10 +245,11 @@ class _Listener:
 class _Served:
     """One advertised topic: its channel, and its ROS subscription while one is wanted."""
 
-    __slots__ = ('topic', 'type_name', 'channel', 'subscription', 'received', 'forwarded')
+    __slots__ = ('topic', 'type_name', 'channel', 'subscription', 'received', 'forwarded', 'cls')
 
     def __init__(self, topic, type_name, channel):
         self.topic, self.type_name, self.channel = topic, type_name, channel
+        self.cls = message_class(type_name)
         self.subscription = None
         self.received = 0
         self.forwarded = 0
@@ -277,6 +300,16 @@ class LiveViewNode(Node):
         self._time_ns = None  # the last time broadcast
         self.counts['time_broadcasts'] = 0
         self._fox = foxglove.Context()
+        # the subscriptions' node: no executor spins it, the drain timer takes its messages
+        self._tap = Node(
+            f'{self.get_name()}_tap',
+            context=self.context,
+            namespace=self.get_namespace(),
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
+        self._draining = []  # the _Served with a subscription
+        self._drain_limit = QOS_DATA.depth  # at most a history's worth a drain and topic
         # the server's thread only records and sets this flag; a 20 Hz steady timer acts on
         # it (the EventsExecutor has no guard conditions)
         self._dirty = False
@@ -307,6 +340,9 @@ class LiveViewNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.discover()
         self.create_timer(float(v['discover_s']), self.discover)
+        self.create_timer(
+            1.0 / float(v['drain_hz']), self.drain, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.create_timer(1.0 / float(v['publish_hz']), self.publish_diagnostics)
         if self._sim_time:
             self.create_timer(
@@ -363,8 +399,9 @@ class LiveViewNode(Node):
         served = self._served.pop(topic)
         self._by_id.pop(served.channel.id(), None)
         if served.subscription is not None:
-            self.destroy_subscription(served.subscription)
+            self._tap.destroy_subscription(served.subscription)
             served.subscription = None
+            self._draining = [d for d in self._draining if d is not served]
         served.channel.close()
         with self._lock:
             self._wanted.pop(served.channel.id(), None)
@@ -405,28 +442,44 @@ class LiveViewNode(Node):
         for served in list(self._served.values()):
             want = served.channel.id() in wanted
             if want and served.subscription is None:
-                served.subscription = self.create_subscription(
-                    message_class(served.type_name),
-                    served.topic,
-                    self._forwarder(served),
-                    self._qos(served.topic),
-                    raw=True,
+                served.subscription = self._tap.create_subscription(
+                    served.cls, served.topic, _never_called, self._qos(served.topic), raw=True
                 )
             elif not want and served.subscription is not None:
-                self.destroy_subscription(served.subscription)
+                self._tap.destroy_subscription(served.subscription)
                 served.subscription = None
+        self._draining = [d for d in self._served.values() if d.subscription is not None]
         for kind, args in events:
             self._client_event(kind, *args)
 
-    def _forwarder(self, served):
-        channel, clock = served.channel, self.get_clock()
-
-        def forward(data):
-            served.received += 1
-            channel.log(data, log_time=clock.now().nanoseconds)
-            served.forwarded += 1
-
-        return forward
+    def drain(self):
+        """Forward every message waiting in the subscriptions (module notes); returns how
+        many."""
+        sim_now = self.get_clock().now().nanoseconds if self._sim_time else None
+        limit = self._drain_limit
+        total = 0
+        for served in self._draining:
+            sub = served.subscription
+            if sub is None:
+                continue
+            log, cls, n = served.channel.log, served.cls, 0
+            try:
+                handle = sub.handle
+                with handle:
+                    take = handle.take_message
+                    while n < limit:
+                        m = take(cls, True)
+                        if m is None:
+                            break
+                        n += 1
+                        served.received += 1
+                        t = sim_now if sim_now is not None else m[1]['received_timestamp']
+                        log(m[0], log_time=t or time.time_ns())
+                        served.forwarded += 1
+            except InvalidHandle:  # destroyed meanwhile (the topic vanished)
+                pass
+            total += n
+        return total
 
     # -- client publishing -----------------------------------------------------------
     def _client_channel(self, client_id, channel):
@@ -548,6 +601,9 @@ class LiveViewNode(Node):
             server.stop()
         for served in list(getattr(self, '_served', {}).values()):
             served.channel.close()
+        tap, self._tap = getattr(self, '_tap', None), None
+        if tap is not None:
+            tap.destroy_node()
         return super().destroy_node()
 
 
