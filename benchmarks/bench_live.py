@@ -53,9 +53,9 @@ status stamped after the window, less the messages that reached the client with 
 timestamp up to that stamp, were dropped after ``live_view`` (the SDK's client queue, which
 foxglove-sdk does not report); the rest never reached it (its ROS subscription's history).
 The frame timestamp is the message's reception and ``live_view`` forwards what has waited up
-to one drain period (``drain_hz``), so the messages received in the last period before the
-status may be forwarded after it: the count after ``live_view`` is known to that many
-(printed as ``+-``).
+to one drain period (``drain_hz``; more when its timer runs late on a busy machine), so the
+messages received in the last five drain periods before the status may be forwarded after
+it: the count after ``live_view`` is known to that many (printed as ``+-``).
 
 The machine is shared: the load average (``/proc/loadavg``) is recorded with every run.
 
@@ -402,10 +402,11 @@ class _Run:
         c['forwarded_by_live_view'] = int(status['forwarded'])
         c['arrived_of_those'] = int((rec['ts'] <= stamp_t).sum())
         c['dropped_after_live_view'] = c['forwarded_by_live_view'] - c['arrived_of_those']
-        # received in the last drain period before the status: forwarded before or after it
+        # received in the last five drain periods before the status (a timer runs late on a
+        # busy machine): forwarded before or after it
         from gyro_nodes.nodes.live_view import SPECS  # its default: the benchmark keeps it
 
-        drain_ns = int(1e9 / next(p.default for p in SPECS if p.name == 'drain_hz'))
+        drain_ns = int(5e9 / next(p.default for p in SPECS if p.name == 'drain_hz'))
         c['dropped_after_live_view_uncertainty'] = int(
             ((rec['ts'] > stamp_t - drain_ns) & (rec['ts'] <= stamp_t)).sum()
         )

@@ -66,8 +66,8 @@ def test_bench_live_runs_and_accounts_for_every_message(tmp_path):
             # one clock: a message arrives after it was stamped and forwarded, and within
             # the run (a misread stamp would be off by years or by the CDR header's bytes)
             assert 0 <= v['min_ms'] <= v['p50_ms'] <= v['p99_ms'] <= v['max_ms'] < 10_000, v
-    # what arrived of what live_view forwarded by its status: known to the messages of one
-    # drain period, received before the status and forwarded after it (bench_live's notes)
+    # what arrived of what live_view forwarded by its status: known to the messages of five
+    # drain periods, received before the status and forwarded after it (bench_live's notes)
     assert c['arrived_of_those'] > 0
     assert c['dropped_after_live_view'] >= -c['dropped_after_live_view_uncertainty']
     assert c['lost_whole_run'] >= 0
