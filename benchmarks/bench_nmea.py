@@ -39,6 +39,8 @@ import sys
 import time
 from pathlib import Path
 
+from _procs import cpu_s as _cpu_s
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -171,10 +173,6 @@ def bench_import(lines, repeat):
         'ratio': import_s / bare_s,
     }
 
-
-def _cpu_s(pid):
-    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def bench_node(duration_s, rate_hz=100.0):

@@ -38,26 +38,15 @@ import sys
 import time
 from pathlib import Path
 
+from _procs import child_env as _env
+from _procs import cpu_s as _cpu_s
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 101))
 
 MODELS = ('gyrotachometer', 'gyrostabilizer', 'gyropendulum', 'gyrocompass')
-
-
-def _env():
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p]
-    )
-    return env
-
-
-def _cpu_s(pid):
-    """utime + stime of a process, s."""
-    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 # ------------------------------------------------------------------------------------------

@@ -35,6 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _procs import child_env as _env
+
 REPO = Path(__file__).resolve().parents[1]
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 101))
@@ -48,13 +50,6 @@ with BagReader(sys.argv[1]) as r:
         n += 1
 print(n)
 """
-
-
-def _env():
-    env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
-    return env
 
 
 def _timed(cmd):

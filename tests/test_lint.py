@@ -20,6 +20,7 @@ FORMATTED = [
     'gyro_nodes/nodes/instrument.py',
     'gyro_nodes/nodes/roll_generator.py',
     'gyro_nodes/nodes/suite.py',
+    'benchmarks/_procs.py',
     'benchmarks/bench_live.py',
     'benchmarks/bench_nodes.py',
     'tests/test_benchmarks.py',
