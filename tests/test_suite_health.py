@@ -13,6 +13,7 @@ import time
 
 import pytest
 
+from gyro_nodes.core.instruments import MODELS as MODEL_CLASSES
 from ros_helpers import start_process, stop_processes
 
 TIMEOUT = 60.0
@@ -72,14 +73,27 @@ def test_nan_messages_show_on_diagnostics_and_move_no_statistic(
             '-p', 'stale_s:=1000.0',
         )
     )  # fmt: skip
-    procs.append(
-        start_process(
-            tmp_path, 'gen', 'gyro_nodes.nodes.roll_generator', *ros, '-p', 'rate_hz:=50.0',
-            '-p', 'seed:=7', '-p', 'duration_s:=4.0', '-p', 'wait_subscribers:=4',
-        )
-    )  # fmt: skip
     try:
-        _, latest, inputs = _listen(ros_context, ros_executor, ns)
+        listener, latest, inputs = _listen(ros_context, ros_executor, ns)
+        # the roll starts once the estimator and the instruments see each other's output
+        # topics: the outputs are volatile, and an estimator still starting would miss the
+        # first ones (the roll generator waits only for the instruments, its subscribers)
+        outputs = [f'{ns}/{m}/output' for m in MODELS]
+
+        def linked():
+            _alive(procs)
+            return all(
+                listener.count_publishers(t) >= 1 and listener.count_subscribers(t) >= 1
+                for t in outputs
+            )
+
+        assert spin_until(ros_executor, linked, TIMEOUT), outputs
+        procs.append(
+            start_process(
+                tmp_path, 'gen', 'gyro_nodes.nodes.roll_generator', *ros, '-p', 'rate_hz:=50.0',
+                '-p', 'seed:=7', '-p', 'duration_s:=4.0', '-p', 'wait_subscribers:=4',
+            )
+        )  # fmt: skip
         channels = [f'{unique_topic}/{m}' for m in MODELS]
 
         def roll_done():  # every input status counts the 200 samples, all processed
@@ -90,16 +104,21 @@ def test_nan_messages_show_on_diagnostics_and_move_no_statistic(
 
         assert spin_until(ros_executor, roll_done, TIMEOUT), latest.keys()
         _alive(procs)
-        stat_names = [n for n in latest if not n.endswith('/input')]
+        # the estimator's eight channel statuses, named here: when the instruments have
+        # counted their samples, the estimator may not have published every channel yet (on
+        # a loaded machine), so the names are not taken from what has come so far
+        stat_names = [f'{m}/{ch}' for m in MODELS for ch in MODEL_CLASSES[m].channels]
 
         def settled():  # the estimator took in every output: its statistics stay put
-            return len(stat_names) == 8 and all(
-                latest[n][2]['samples'] == '200' and not math.isnan(float(latest[n][2]['std']))
+            return all(
+                n in latest
+                and latest[n][2]['samples'] == '200'
+                and not math.isnan(float(latest[n][2]['std']))
                 for n in stat_names
             )
 
         assert spin_until(ros_executor, settled, TIMEOUT), {
-            n: latest[n][2]['samples'] for n in stat_names
+            n: latest[n][2]['samples'] if n in latest else None for n in stat_names
         }
         before = {n: dict(latest[n][2]) for n in stat_names}
         tap = Node('tap', context=ros_context, namespace=ns)
