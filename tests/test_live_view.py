@@ -462,6 +462,9 @@ def test_demo_live_matches_its_bag(tmp_path):
     from msgs_util import BagReader
     from ros_helpers import process_env
 
+    # the client's packages first: on a fresh machine npm installs them (or another worker
+    # does, holding the lock) for longer than the 10 s the demo runs
+    node_env()
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
