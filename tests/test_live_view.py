@@ -40,10 +40,11 @@ TIMEOUT = 30.0
 class Client:
     """live_client.mjs as a subprocess: commands on stdin, events read by a thread."""
 
-    def __init__(self, port, subprotocol=SDK_SUBPROTOCOL):
+    def __init__(self, port, subprotocol=SDK_SUBPROTOCOL, deferred=False):
         node, env = node_env()
+        args = [node, str(JS / 'live_client.mjs'), f'ws://127.0.0.1:{port}', subprotocol]
         self.proc = subprocess.Popen(
-            [node, str(JS / 'live_client.mjs'), f'ws://127.0.0.1:{port}', subprotocol],
+            args + (['--deferred'] if deferred else []),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -57,8 +58,10 @@ class Client:
 
     def _read(self):
         for line in self.proc.stdout:
-            self.events.put(json.loads(line))
-        self.events.put({'ev': 'eof'})
+            event = json.loads(line)
+            event['_t'] = time.monotonic()  # when it came, for the tests' messages
+            self.events.put(event)
+        self.events.put({'ev': 'eof', '_t': time.monotonic()})
 
     def send(self, **cmd):
         self.proc.stdin.write(json.dumps(cmd) + '\n')
@@ -229,10 +232,8 @@ def test_server_subprotocols(graph):
         old.close()
     new = Client(port)
     try:
-        assert new.wait(lambda e: e['ev'] in ('refused', 'open')) == {
-            'ev': 'open',
-            'protocol': SDK_SUBPROTOCOL,
-        }
+        opened = new.wait(lambda e: e['ev'] in ('refused', 'open'))
+        assert (opened['ev'], opened.get('protocol')) == ('open', SDK_SUBPROTOCOL), opened
     finally:
         new.close()
 
@@ -462,12 +463,16 @@ def test_demo_live_matches_its_bag(tmp_path):
     from msgs_util import BagReader
     from ros_helpers import process_env
 
-    # the client's packages first: on a fresh machine npm installs them (or another worker
-    # does, holding the lock) for longer than the 10 s the demo runs
-    node_env()
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
+    # the client is started (its npm packages installed on a fresh machine, node and the
+    # packages loaded) and subscribed before the demo, and connects when the server is up:
+    # its start-up, seconds on a loaded machine, is not taken from the 10 s the demo runs
+    client = Client(port, deferred=True)
+    stats = '/estimator/rivkin/gyrotachometer/error'
+    client.send(op='subscribe', topic=stats)  # taken when the topic is advertised
+    client.send(op='subscribe', topic='/diagnostics')
     bag, err = tmp_path / 'bag', tmp_path / 'stderr.txt'
     cmd = [
         sys.executable,
@@ -492,23 +497,16 @@ def test_demo_live_matches_its_bag(tmp_path):
             env=process_env(),
             cwd=Path(__file__).resolve().parents[1],
         )
-    client = None
     try:
         end = time.monotonic() + TIMEOUT
         while f'live: ws://127.0.0.1:{port}' not in err.read_text():
             assert demo.poll() is None and time.monotonic() < end, err.read_text()
             time.sleep(0.1)
-        client = Client(port)
-        stats = '/estimator/rivkin/gyrotachometer/error'
-        while not {stats, '/diagnostics'} <= client.advertised():
-            client.wait(lambda e: e['ev'] == 'advertise', end - time.monotonic())
-        client.send(op='subscribe', topic=stats)
-        client.send(op='subscribe', topic='/diagnostics')
+        client.send(op='connect')
         client.wait(lambda e: e['ev'] in ('close', 'eof'), 60.0)  # the demo ended
         assert demo.wait(timeout=60) == 0, err.read_text()
     finally:
-        if client is not None:
-            client.close()
+        client.close()
         if demo.poll() is None:
             demo.kill()
             demo.wait()
@@ -517,10 +515,18 @@ def test_demo_live_matches_its_bag(tmp_path):
         recorded = list(reader.messages([stats, '/diagnostics'], raw=True))
     bag_stats = [(m.data.hex(), m.log_time_ns) for m in recorded if m.topic == stats]
     live_stats = [(e['hex'], int(e['timestamp'])) for e in got if e['topic'] == stats]
-    assert len(live_stats) >= 3, live_stats
+    # what came, when (s after the client connected), for a failure's message
+    opened = next((e['_t'] for e in client.seen if e['ev'] == 'open'), math.nan)
+    timeline = [(e['ev'], e.get('topic'), round(e['_t'] - opened, 2)) for e in client.seen
+                if e['ev'] != 'message' or e['topic'] == stats]  # fmt: skip
+    assert len(live_stats) >= 3, timeline
     hexes = [h for h, _ in bag_stats]
-    first = hexes.index(live_stats[0][0])
-    assert hexes[first : first + len(live_stats)] == [h for h, _ in live_stats]
+    live_hexes = [h for h, _ in live_stats]
+    # the run of bag messages the client got; found by its stamps' neighbourhood too, since
+    # statistics before the first sample repeat the same bytes
+    firsts = [k for k in range(len(hexes)) if hexes[k : k + len(live_hexes)] == live_hexes]
+    assert firsts, (len(hexes), timeline)
+    first = min(firsts, key=lambda k: abs(bag_stats[k][1] - live_stats[0][1]))
     # both stamps are receptions of one publication in one process, on the wall clock:
     # they differ by the scheduling of two callbacks, far below a second
     for (_, logged), (_, live) in zip(bag_stats[first:], live_stats):
