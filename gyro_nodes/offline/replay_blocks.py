@@ -38,8 +38,8 @@ def _rows(payloads):
     return [bytes(p) for p in payloads]
 
 
-def axis_number(axis):
-    """0, 1, 2 of ``'x'``, ``'y'``, ``'z'``."""
+def _axis_number(axis):
+    """0, 1, 2 of ``'x'``, ``'y'``, ``'z'`` (ValueError for another)."""
     # msgs_util (0.4 s): loaded when a bag is read or written
     from msgs_util.convert import axis_index
 
@@ -47,12 +47,9 @@ def axis_number(axis):
 
 
 def axis_of(values):
-    # msgs_util (0.4 s): loaded when a bag is read or written
-    from msgs_util.convert import axis_index
-
     axis = str(values['axis'])
     try:
-        axis_index(axis)
+        _axis_number(axis)
     except ValueError:
         raise ParameterError('axis', axis, "must be 'x', 'y' or 'z'") from None
     return axis
@@ -143,7 +140,7 @@ def flush_blocks(ships, estimator, output, state, period_ns, copy_input, decode,
             # inf); with an angle, the instrument derives it (pipeline/instrument.py)
             if ax not in unknown:
                 cov = batch.angular_velocity_covariance
-                unknown[ax] = (cov[:, 0] == -1.0) | (cov[:, 4 * axis_number(ax)] == np.inf)
+                unknown[ax] = (cov[:, 0] == -1.0) | (cov[:, 4 * _axis_number(ax)] == np.inf)
             return unknown[ax]
 
         frames = _frames(payloads)
