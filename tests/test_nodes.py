@@ -627,12 +627,16 @@ def test_estimator_diagnostics_keys_and_levels(
 
 @pytest.mark.numerics
 def test_a_long_hold_is_handed_on_in_slices_in_stamp_order(
-    ros_context, ros_executor, spin_until, unique_topic
+    ros_context, ros_executor, spin_until, unique_topic, monkeypatch
 ):
     # 5000 samples wait for a theory; when it comes, no callback hands on more than a slice
     # (the executor is not stalled for the whole backlog), samples that arrive meanwhile
     # queue behind the held ones, and the statistics are those of every sample in order
     from gyro_nodes.nodes import error_estimator as ee
+
+    # the samples wait for the theory however long sending them takes (a loaded machine
+    # took more than the estimator's 10 s before it hands them on without one)
+    monkeypatch.setattr(ee, '_THEORY_WAIT_S', math.inf)
 
     roll = RollProcess.from_params(form='angle')
     est, tap, pub, diag = _estimator_rig(ros_context, ros_executor, spin_until, unique_topic)
@@ -663,8 +667,11 @@ def test_a_long_hold_is_handed_on_in_slices_in_stamp_order(
 
 @pytest.mark.numerics
 def test_estimator_keeps_the_samples_before_its_theory(
-    ros_context, ros_executor, spin_until, unique_topic
+    ros_context, ros_executor, spin_until, unique_topic, monkeypatch
 ):
+    from gyro_nodes.nodes import error_estimator as ee
+
+    monkeypatch.setattr(ee, '_THEORY_WAIT_S', math.inf)  # held until the theory, however late
     roll = RollProcess.from_params(form='angle')
     est, tap, pub, diag = _estimator_rig(ros_context, ros_executor, spin_until, unique_topic)
     inp = est.inputs['gyrostabilizer/output']
